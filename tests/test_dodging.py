@@ -16,7 +16,8 @@ from snncompiler.cli import main
 from snncompiler.dodging.actions import decide, decode_action, dodge_speed
 from snncompiler.dodging.dataset import (SET_NAMES, TRAIN_SET, load_manifest, load_set,
                                          read_set, synthesize_set, window_spikes, write_set)
-from snncompiler.dodging.loss import desired_counts, spike_count_loss
+from snncompiler.dodging.actions import desired_counts
+from snncompiler.dodging.loss import spike_count_loss
 from snncompiler.dodging.train import (TrainConfig, accuracy, batch_input, count_spiking_layers,
                                        kep_mask, kep_windows, train)
 from snncompiler.errors import ConfigError, EventFormatError, SimulationInputError

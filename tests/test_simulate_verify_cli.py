@@ -110,14 +110,14 @@ def test_simulate_a_real_davis346_recording(build, capsys):
 
 
 def test_dodge_actions_follow_eq21_and_table3():
-    from snncompiler.commands.simulate import dodge_actions
-    actions = dodge_actions(np.array([[35, 3], [0, 70], [4, 4]]), 100)
+    from snncompiler.dodging.actions import window_actions
+    actions = window_actions(np.array([[35, 3], [0, 70], [4, 4]]), 100)
     assert actions[0] == {"approach": "left", "direction": "right", "speed": 2 * 35 / 70}
     assert actions[1] == {"approach": "right", "direction": "left", "speed": 2.0}
     assert actions[2]["approach"] is None and actions[2]["direction"] == "stay"
     # A window Table 3 has no N_DT for: direction still decoded, speed unknown.
-    assert dodge_actions(np.array([[5, 1]]), 42) == [{"approach": "left", "direction": "right", "speed": None}]
-    assert dodge_actions(np.array([[1, 2, 3]]), 100) is None  # not the dodging network
+    assert window_actions(np.array([[5, 1]]), 42) == [{"approach": "left", "direction": "right", "speed": None}]
+    assert window_actions(np.array([[1, 2, 3]]), 100) is None  # not the dodging network
 
 
 def test_simulate_cuts_event_windows_one_sample_each(build, tmp_path, capsys):

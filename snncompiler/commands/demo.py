@@ -13,10 +13,9 @@ import sys
 from pathlib import Path
 
 from snncompiler.commands import add_format_option, print_json
-from snncompiler.dodging.actions import decode_action
+from snncompiler.dodging.actions import decode_action, desired_counts
 from snncompiler.dodging.dataset import synthesize_set
 from snncompiler.dodging.evaluate import compile_dodgenet, evaluate_set, shipped_weights
-from snncompiler.dodging.loss import desired_counts
 
 DEMO_SETS = ("ball_indoor_normal", "human_indoor_normal")
 WINDOW_MS = 100

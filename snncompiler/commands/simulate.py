@@ -24,9 +24,8 @@ import numpy as np
 
 from snncompiler.artifact import Build, load
 from snncompiler.commands import add_format_option, print_json
-from snncompiler.dodging.actions import APPROACH, decode_action
-from snncompiler.dodging.loss import desired_counts
-from snncompiler.errors import ConfigError, SimulationInputError
+from snncompiler.dodging.actions import window_actions
+from snncompiler.errors import SimulationInputError
 from snncompiler.event_map import input_address
 from snncompiler.sim.compare import decide
 from snncompiler.sim.energy import estimate, format_estimate
@@ -160,23 +159,6 @@ def summary(run: ReferenceRun, program: ReferenceProgram) -> dict:
             "energy_per_inference": energy.as_dict(), "energy_text": format_estimate(energy, program.target)}
 
 
-def dodge_actions(counts: np.ndarray, window_ms: float) -> list[dict] | None:
-    """Eq. 21 per sample for a two-channel (dodging) network; the speed needs Table 3's N_DT
-    for the window and is None for other windows. None for other networks."""
-    if counts.shape[1] != len(APPROACH):
-        return None
-    try:
-        n_true = desired_counts(window_ms)[0]
-    except ConfigError:
-        n_true = None
-    actions = []
-    for sample_counts in counts:
-        action = decode_action(sample_counts, n_true or 1)
-        actions.append({"approach": action.approach, "direction": action.direction,
-                        "speed": None if n_true is None else action.speed})
-    return actions
-
-
 def run(args: argparse.Namespace) -> int:
     build = load(args.build)
     program = load_program(build.tables, build.target)
@@ -188,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
     if from_events:
         drain = build.manifest.recipe.time.drain_steps_for(len(build.tables.layers))
         window_ms = (spikes.shape[0] - drain) * build.manifest.recipe.time.step_us / 1000
-        data["actions"] = dodge_actions(result.output_counts(), window_ms)
+        data["actions"] = window_actions(result.output_counts(), window_ms)
     text = data.pop("energy_text")
     if args.format == "json":
         print_json(data)

@@ -11,7 +11,7 @@ import torch
 
 from snncompiler.commands import add_format_option, print_json
 from snncompiler.dodging.dataset import TRAIN_SET, load_set
-from snncompiler.dodging.loss import DESIRED_COUNTS
+from snncompiler.dodging.actions import DESIRED_COUNTS
 from snncompiler.dodging.train import TrainConfig, train
 from snncompiler.errors import ConfigError
 

@@ -6,7 +6,9 @@ direction; the robot dodges the other way (an object from the left -> move right
 
 .. math:: v = \\alpha \\, N_r / N_{DT}, \\qquad \\alpha = 2,
 
-with :math:`N_{DT}` the desired true-class count of the window (Table 3). The speed is not
+with :math:`N_{DT}` the desired true-class count of the window (Table 3:
+:math:`N_{DT}/N_{DF}` = 25/5 at W = 30 ms, 30/10 at 50 ms, 70/10 at 100 ms;
+:func:`desired_counts`). The speed is not
 clipped: a count above :math:`N_{DT}` gives more than :math:`\\alpha`, as in Eq. 21.
 
 **Ties and silence.** When both channels have the same count (including both zero) the
@@ -20,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snncompiler.errors import SimulationInputError
+from snncompiler.errors import ConfigError, SimulationInputError
 
 ALPHA = 2.0
 #: Class index -> where the object comes from.
@@ -28,6 +30,17 @@ APPROACH = ("left", "right")
 #: Class index -> where the robot moves (away from the object).
 DODGE = ("right", "left")
 STAY = "stay"
+#: Table 3: window in ms -> (N_DT, N_DF), desired spike counts of the true and false class.
+DESIRED_COUNTS = {30: (25, 5), 50: (30, 10), 100: (70, 10)}
+
+
+def desired_counts(window_ms: float) -> tuple[int, int]:
+    """``(N_DT, N_DF)`` of Table 3 for a window of ``window_ms``."""
+    key = int(round(window_ms))
+    if key != window_ms or key not in DESIRED_COUNTS:
+        raise ConfigError(f"no desired spike counts for a {window_ms} ms window",
+                          [f"Table 3 gives them for W = {', '.join(map(str, DESIRED_COUNTS))} ms"])
+    return DESIRED_COUNTS[key]
 
 
 @dataclass(frozen=True)
@@ -79,3 +92,22 @@ def decode_action(counts, n_true: float, alpha: float = ALPHA) -> DodgeAction:
     if winner < 0:
         return DodgeAction(None, STAY, 0.0, pair)
     return DodgeAction(APPROACH[winner], DODGE[winner], speed, pair)
+
+
+def window_actions(counts: np.ndarray, window_ms: float) -> list[dict] | None:
+    """Eq. 21 per sample ``counts [B, 2]`` of a window, as JSON data (approach, direction,
+    speed). The speed needs Table 3's :math:`N_{DT}` for the window and is None for other
+    windows. None when the network does not have the dodging network's two outputs."""
+    counts = np.asarray(counts)
+    if counts.ndim != 2 or counts.shape[1] != len(APPROACH):
+        return None
+    try:
+        n_true = desired_counts(window_ms)[0]
+    except ConfigError:
+        n_true = None
+    actions = []
+    for sample_counts in counts:
+        action = decode_action(sample_counts, n_true or 1)
+        actions.append({"approach": action.approach, "direction": action.direction,
+                        "speed": None if n_true is None else action.speed})
+    return actions

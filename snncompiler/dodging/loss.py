@@ -1,4 +1,4 @@
-"""The spike-count loss of the paper's Eq. 9 and the desired counts of its Table 3.
+"""The spike-count loss of the paper's Eq. 9.
 
 The paper trains with SLAYER's spike-count loss; DESIGN.md does not spell Eq. 9 out, so this
 is SLAYER's standard form (``slayer.loss.SpikeCount``): for a sample with output spike
@@ -7,27 +7,13 @@ counts :math:`N_i = \\sum_t O_i[t]` over the whole run (input and drain steps),
 .. math:: E = \\frac{1}{2} \\sum_i (N_i - \\hat N_i)^2, \\qquad
           \\hat N_i = N_{DT} \\text{ for the true class}, \\; N_{DF} \\text{ otherwise},
 
-averaged over the batch. Table 3: :math:`N_{DT}/N_{DF}` = 25/5 at W = 30 ms, 30/10 at 50 ms,
-70/10 at 100 ms.
+averaged over the batch, with the desired counts of Table 3
+(:func:`snncompiler.dodging.actions.desired_counts`).
 """
 
 from __future__ import annotations
 
 import torch
-
-from snncompiler.errors import ConfigError
-
-#: Table 3: window in ms -> (N_DT, N_DF), desired spike counts of the true and false class.
-DESIRED_COUNTS = {30: (25, 5), 50: (30, 10), 100: (70, 10)}
-
-
-def desired_counts(window_ms: float) -> tuple[int, int]:
-    """``(N_DT, N_DF)`` of Table 3 for a window of ``window_ms``."""
-    key = int(round(window_ms))
-    if key != window_ms or key not in DESIRED_COUNTS:
-        raise ConfigError(f"no desired spike counts for a {window_ms} ms window",
-                          [f"Table 3 gives them for W = {', '.join(map(str, DESIRED_COUNTS))} ms"])
-    return DESIRED_COUNTS[key]
 
 
 def target_counts(labels: torch.Tensor, n_classes: int, n_true: float,

@@ -34,9 +34,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from snncompiler.dodging.actions import decide
+from snncompiler.dodging.actions import decide, desired_counts
 from snncompiler.dodging.dataset import SampleSet, load_set, window_spikes
-from snncompiler.dodging.loss import desired_counts, spike_count_loss
+from snncompiler.dodging.loss import spike_count_loss
 from snncompiler.errors import ConfigError
 from snncompiler.nn import CubaLIF
 

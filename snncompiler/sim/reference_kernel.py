@@ -1,6 +1,7 @@
 r"""The reference simulator's inner loop: numba kernels over flat integer arrays.
 
-One call of :func:`run_sample` runs one sample through all steps. It works only where events
+One call of :func:`run_sample` runs one sample through all steps; :func:`run_step` is one
+step of it, which :mod:`snncompiler.sim.session` calls one at a time. It works only where events
 are (the asynchronous execution of the paper). Compartments are grouped in *blocks* of
 ``2^BLOCK_BITS`` consecutive global ids; ``pending`` is a bitmap of the blocks to advance.
 At each step ``t``:
@@ -250,14 +251,9 @@ def gather_messages(stim_source, stim_count, lo, hi, src_ptr, src_axon, spikes, 
 
 
 @njit(cache=True)
-def run_sample(n_steps, stim_ptr, stim_source, stim_count, src_ptr, src_axon, net, regs,
-               counters, core_work, spiked):
-    """Run one sample; sets ``spiked[t, net.comp_neuron[c]] = 1`` for every spike.
-
-    ``stim_*``: the input arrivals, CSR by step (``stim_ptr`` has ``n_steps + 1`` entries):
-    source index (input neuron or address) and count. ``src_ptr``/``src_axon``: each
-    source's global input axons. ``regs``: ``(decay_bits, input_bits, current_bits)``.
-    """
+def initial_state(net):
+    """Fresh compartment state ``(u, v, r, q, live, hit)`` and ``pending`` bitmap: all at
+    rest, the always-active compartments live and their blocks pending."""
     n = net.comp_neuron.size
     n_blocks = (n >> BLOCK_BITS) + 1
     live, pending = np.zeros(n_blocks, np.uint64), np.zeros((n_blocks >> 6) + 1, np.uint64)
@@ -268,7 +264,40 @@ def run_sample(n_steps, stim_ptr, stim_source, stim_count, src_ptr, src_axon, ne
     # r is at most the largest refractory delay: it fits the type of net.refract.
     state = (np.zeros(n, np.int32), np.zeros(n, np.int32), np.zeros_like(net.refract),
              np.zeros(n, np.int32), live, np.zeros(n_blocks, np.uint64))
-    spikes = np.empty(n, np.int64)
+    return state, pending
+
+
+@njit(cache=True)
+def run_step(stim_source, stim_count, lo, hi, src_ptr, src_axon, net, regs, state, pending,
+             spikes, n_spikes, message_axon, message_count, counters, core_step):
+    """One step: the arrivals ``lo:hi`` injected at the step before and the previous step's
+    ``spikes[:n_spikes]`` are delivered, then the pending blocks advance (module docstring,
+    steps 1-4). Returns the new spike count (``spikes[:n]`` the compartments that spiked).
+    The message buffers must hold the arrivals' routes plus ``net.out_axon.size``."""
+    n_messages = gather_messages(stim_source, stim_count, lo, hi, src_ptr, src_axon, spikes,
+                                 n_spikes, net, message_axon, message_count, counters)
+    synops_before = core_step[:, 0].sum()
+    deliver(n_messages, message_axon, message_count, net, state[3], state[5], pending, core_step)
+    counters[C_SYNOPS] += core_step[:, 0].sum() - synops_before
+    n_spikes, n_updates = advance_blocks(net, state, regs, pending, spikes, core_step)
+    counters[C_UPDATES] += n_updates
+    counters[C_SPIKES] += n_spikes
+    counters[C_STEPS] += 1
+    return n_spikes
+
+
+@njit(cache=True)
+def run_sample(n_steps, stim_ptr, stim_source, stim_count, src_ptr, src_axon, net, regs,
+               counters, core_work, spiked):
+    """Run one sample (:func:`run_step` per step); sets ``spiked[t, net.comp_neuron[c]] = 1``
+    for every spike.
+
+    ``stim_*``: the input arrivals, CSR by step (``stim_ptr`` has ``n_steps + 1`` entries):
+    source index (input neuron or address) and count. ``src_ptr``/``src_axon``: each
+    source's global input axons. ``regs``: ``(decay_bits, input_bits, current_bits)``.
+    """
+    state, pending = initial_state(net)
+    spikes = np.empty(net.comp_neuron.size, np.int64)
     n_spikes = 0
     # A step's messages: its arrivals' routes, plus each compartment's routes at most once.
     most = 0
@@ -281,19 +310,10 @@ def run_sample(n_steps, stim_ptr, stim_source, stim_count, src_ptr, src_axon, ne
     message_count = np.empty(most + net.out_axon.size, np.int64)
     comp_neuron = net.comp_neuron
     for t in range(n_steps):
-        core_step = core_work[t]
-        if t > 0:
-            n_messages = gather_messages(stim_source, stim_count, stim_ptr[t - 1], stim_ptr[t],
-                                         src_ptr, src_axon, spikes, n_spikes, net, message_axon,
-                                         message_count, counters)
-            synops_before = core_step[:, 0].sum()
-            deliver(n_messages, message_axon, message_count, net, state[3], state[5], pending,
-                    core_step)
-            counters[C_SYNOPS] += core_step[:, 0].sum() - synops_before
-        n_spikes, n_updates = advance_blocks(net, state, regs, pending, spikes, core_step)
-        counters[C_UPDATES] += n_updates
-        counters[C_SPIKES] += n_spikes
+        lo, hi = (stim_ptr[t - 1], stim_ptr[t]) if t > 0 else (0, 0)
+        n_spikes = run_step(stim_source, stim_count, lo, hi, src_ptr, src_axon, net, regs, state,
+                            pending, spikes, n_spikes, message_axon, message_count, counters,
+                            core_work[t])
         for i in range(n_spikes):
             if comp_neuron[spikes[i]] >= 0:
                 spiked[t, comp_neuron[spikes[i]]] = 1
-    counters[C_STEPS] += n_steps
