@@ -32,6 +32,13 @@ def address_to_neuron(address: np.ndarray, height: int, width: int) -> np.ndarra
     return p * height * width + y * width + x
 
 
+def neuron_to_address(neuron: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Input address (Eq. 3) of flat input-neuron indices (inverse of :func:`address_to_neuron`)."""
+    neuron = np.asarray(neuron, np.int64)
+    p, yx = neuron // (height * width), neuron % (height * width)
+    return input_address(yx % width, yx // width, p, height)
+
+
 @dataclass(frozen=True, eq=False)
 class EventMap:
     """Input address -> (chip, core, axon) targets, as CSR arrays (see module docstring)."""

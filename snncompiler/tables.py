@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snncompiler.event_map import EventMap
+from snncompiler.event_map import EventMap, address_to_neuron, neuron_to_address
 
 _CORE_KEY = 1 << 32
 
@@ -201,6 +201,14 @@ class Routes:
         """The source index of every entry (``ptr`` expanded)."""
         return np.repeat(np.arange(self.n_sources, dtype=np.int64), np.diff(self.ptr))
 
+    def reindexed(self, order: np.ndarray) -> Routes:
+        """The routes with source ``i`` feeding what source ``order[i]`` feeds here."""
+        order = np.asarray(order, np.int64)
+        counts = np.diff(self.ptr)[order]
+        entry = expand_ranges(self.ptr[order], counts)
+        ptr = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+        return Routes(ptr, self.chip[entry], self.core[entry], self.axon[entry])
+
 
 #: A core's output axons: ``Routes`` indexed by the core's compartment.
 OutputAxonTable = Routes
@@ -321,6 +329,22 @@ class Tables:
             return empty, empty, empty, empty
         return (np.concatenate(pre_all), np.concatenate(chip_all), np.concatenate(core_all),
                 np.concatenate(axon_all))
+
+
+def event_map_of(input_shape: tuple[int, ...], routes: Routes) -> EventMap | None:
+    """The input routes by address (Eq. 3) for a ``(2, H, W)`` input, else None."""
+    if len(input_shape) != 3 or input_shape[0] != 2:
+        return None
+    _, height, width = input_shape
+    by_address = routes.reindexed(address_to_neuron(np.arange(2 * height * width), height, width))
+    return EventMap(height, width, by_address.ptr, by_address.chip, by_address.core, by_address.axon)
+
+
+def routes_of(event_map: EventMap) -> Routes:
+    """The input routes by flat input neuron: the inverse of :func:`event_map_of`."""
+    routes = Routes(event_map.offsets, event_map.chip, event_map.core, event_map.axon)
+    return routes.reindexed(neuron_to_address(np.arange(event_map.n_addresses), event_map.height,
+                                              event_map.width))
 
 
 def expand_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:

@@ -80,7 +80,7 @@ def test_round_trip_gives_equal_qgraph_and_tables(build, parts, target):
 
 def test_manifest_records_versions_inputs_target_files_and_recipe(build):
     manifest = json.loads((build / "manifest.json").read_text())
-    assert manifest["schema_version"] == 1 and manifest["compiler_version"] == "0.1.0"
+    assert manifest["schema_version"] == 2 and manifest["compiler_version"] == "0.1.0"
     sha = lambda p: hashlib.sha256(Path(p).read_bytes()).hexdigest()  # noqa: E731
     assert manifest["target"]["name"] == "kapoho-bay"
     assert {k: v["sha256"] for k, v in manifest["target"]["files"].items()} == {
@@ -94,6 +94,23 @@ def test_manifest_records_versions_inputs_target_files_and_recipe(build):
     assert set(manifest["files"]) == set(on_disk) - {"manifest.json"}
     for name, entry in manifest["files"].items():
         assert entry == {"sha256": sha(on_disk[name]), "size": on_disk[name].stat().st_size}
+    assert set(manifest["arrays"]) == {name for name in on_disk if name.endswith(".npy")}
+    for name, dtype in manifest["arrays"].items():
+        assert np.load(on_disk[name]).dtype == np.dtype(dtype)
+
+
+def test_round_trip_without_an_event_map_keeps_the_input_routes(tmp_path, parts, target):
+    qgraph, tables, placement = parts
+    no_map = dataclasses.replace(tables, event_map=None)
+    loaded = load(_write(tmp_path / "build", parts, target, tables=no_map))
+    _assert_arrays_equal(loaded.tables, no_map, "tables")
+
+
+def test_arrays_are_stored_narrow(build):
+    """Indices and weight fields of the tiny build fit one byte; offsets are runs."""
+    assert np.load(build / "cores" / "synapses_weight.npy").dtype == np.int8
+    assert np.load(build / "cores" / "input_axons_base.npy").dtype == np.uint8
+    assert not (build / "cores" / "synapses_offset.npy").exists()
 
 
 def test_two_writes_are_byte_identical(tmp_path, parts, target):
@@ -142,8 +159,16 @@ def test_a_missing_file_and_an_unlisted_file_are_both_named(build):
 
 def test_wrong_schema_version_is_refused(build):
     path = build / "manifest.json"
-    path.write_text(path.read_text().replace('"schema_version": 1', '"schema_version": 2'))
-    _manifest_error(build, r"schema version 2, this snnc .* reads version 1")
+    path.write_text(path.read_text().replace('"schema_version": 2', '"schema_version": 3'))
+    _manifest_error(build, r"schema version 3, this snnc .* reads version 2")
+
+
+def test_an_older_build_is_refused_with_a_message_to_recompile(build):
+    path = build / "manifest.json"
+    path.write_text(path.read_text().replace('"schema_version": 2', '"schema_version": 1'))
+    with pytest.raises(ArtifactError, match=r"schema version 1 is an older build format") as info:
+        load(build)
+    assert any("recompile" in hint for hint in info.value.problems)
 
 
 def test_an_unknown_manifest_key_is_refused(build):
@@ -169,10 +194,20 @@ def _rehash(build: Path, name: str) -> None:
 
 
 def test_a_pickled_array_is_never_unpickled(build):
-    name = "cores/synapses_offset.npy"
+    name = "cores/synapses_offset_start.npy"
     np.save(build / name, np.array([object()], dtype=object), allow_pickle=True)
     _rehash(build, name)
-    _manifest_error(build, r"synapses_offset\.npy is not a valid \.npy array")
+    _manifest_error(build, r"synapses_offset_start\.npy is not a valid \.npy array")
+
+
+def test_a_table_whose_values_exceed_its_declared_type_is_refused(build):
+    """A uint8 table rewritten as int16 holding 300 (hash made consistent) is refused."""
+    name = "cores/input_axons_base.npy"
+    values = np.load(build / name).astype(np.int16)
+    values[0] = 300
+    np.save(build / name, values)
+    _rehash(build, name)
+    _manifest_error(build, r"input_axons_base\.npy: stored as int16, the manifest declares uint8")
 
 
 def _with_core(tables, index: int, **changes):

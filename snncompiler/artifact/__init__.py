@@ -3,15 +3,17 @@
 FORMAT (schema version :data:`~snncompiler.artifact.format.SCHEMA_VERSION`)
 ---------------------------------------------------------------------------
 Every JSON file has a strict pydantic model in :mod:`snncompiler.artifact.format` (unknown keys
-refused); arrays are ``.npy`` (format 1.0, little-endian, C order, never pickled)::
+refused); arrays are ``.npy`` (format 1.0, little-endian, C order, never pickled), each in the
+narrowest integer type holding its values, declared in the manifest and checked on load
+(:mod:`snncompiler.artifact.dtypes`)::
 
     manifest.json        Manifest: format name, schema_version, compiler_version, target name
                          and sha256/size of its YAML files, sha256/size of the model input
                          files, the resolved recipe, and sha256/size of every file below
     target.json          the resolved Target (every hardware number the build was made for)
     qgraph.json          QGraphDoc: the quantized network, layer by layer
-    qgraph/layerNNN_weight.npy     int64 weight mantissas of layer NNN
-    qgraph/layerNNN_bias_mant.npy  int64 per-neuron bias mantissas (layers with a bias)
+    qgraph/layerNNN_weight.npy     weight fields W / weight_step of layer NNN
+    qgraph/layerNNN_bias_mant.npy  per-neuron bias mantissas (layers with a bias)
     placement.json       PlacementDoc: each layer piece -> chip, core, compartment range;
                          per core used/limit of every resource; per layer cores, tiles and the
                          binding constraint; cores used and the lower bound
@@ -19,8 +21,8 @@ refused); arrays are ``.npy`` (format 1.0, little-endian, C order, never pickled
     cores/<table>_<field>.npy      per-core tables, concatenated over cores in (chip, core)
                          order (see snncompiler.artifact.tables): compartments_* (layer,
                          neuron, profile, bias; profile_* registers; threshold_vth_mant),
-                         synapses_* (CSR ptr, offset, weight; per list wgt_exp, storage,
-                         delay_bits, words), input_axons_{list,base}, output_axons_{ptr,chip,
+                         synapses_* (CSR ptr, offset runs, weight fields; per list
+                         wgt_exp, storage, delay_bits, words), input_axons_{list,base}, output_axons_{ptr,chip,
                          core,axon} (compartment -> destination chip, core, input axon)
     addresses/{chip,core,compartment}.npy   neuron address table: (layer, neuron) ->
                          (chip, core, compartment), layers concatenated in order
@@ -34,8 +36,9 @@ fixed headers, nothing holds a time stamp or an absolute path the recipe did not
 :func:`write_build` fills a hidden temporary folder beside the destination and renames it
 into place when complete; an existing build there is replaced only then, and a folder that is
 not a build is never replaced. :func:`load` refuses (:class:`~snncompiler.errors.ArtifactError`,
-naming the file and what is wrong) a build of another schema version, with a missing,
-truncated, changed or unlisted file, or with an index out of the target's range.
+naming the file and what is wrong) a build of another schema version (an older one with a
+message to recompile it), with a missing, truncated, changed or unlisted file, an array in
+another type than the manifest declares, or an index out of the target's range.
 """
 
 from __future__ import annotations
@@ -114,18 +117,20 @@ def write_build(dest: str | Path, *, recipe: Recipe, target: Target, qgraph: Qua
     """
     inputs = input_files(recipe)
     record = TargetRecord(name=target.name, files=target_files(recipe.target))
+    weight_step = target.chip.registers.weight_mixed_sign.step
 
     def fill(writer: DirectoryWriter) -> None:
         writer.write_json(TARGET_NAME, target)
-        write_qgraph(writer, qgraph)
+        write_qgraph(writer, qgraph, weight_step)
         writer.write_json(PLACEMENT_NAME, placement)
-        write_tables(writer, tables)
+        write_tables(writer, tables, weight_step)
         writer.write_bytes(REPORT_NAME, render_html(placement, target).encode())
         manifest = Manifest(schema_version=SCHEMA_VERSION, compiler_version=__version__,
                             target=record, inputs=inputs,
                             # Where the build goes is not what it is: the output is not recorded.
                             recipe=recipe.model_copy(update={"output": None}),
-                            files=dict(sorted(writer.entries.items())))
+                            files=dict(sorted(writer.entries.items())),
+                            arrays=dict(sorted(writer.dtypes.items())))
         writer.write_json(MANIFEST_NAME, manifest)
 
     return write_atomically(Path(dest), fill)
@@ -139,6 +144,10 @@ def _read_manifest(root: Path) -> Manifest:
         raise ArtifactError(f"{root} is not a build directory: it has no {MANIFEST_NAME}",
                             ["give the folder snnc compile -o wrote"])
     version = _peek_schema_version(path)
+    if isinstance(version, int) and version < SCHEMA_VERSION:
+        raise ArtifactError(f"{path}: schema version {version} is an older build format (int64 "
+                            f"arrays); this snnc {__version__} reads version {SCHEMA_VERSION}",
+                            [f"recompile it: snnc compile ... -o {root}"])
     if version != SCHEMA_VERSION:
         raise ArtifactError(f"{path}: schema version {version!r}, this snnc {__version__} reads "
                             f"version {SCHEMA_VERSION}", ["rebuild it with this snnc compile"])
@@ -158,12 +167,13 @@ def load(path: str | Path) -> Build:
     """Load and verify a build directory (see FORMAT): hashes first, then schemas and ranges."""
     root = Path(path)
     manifest = _read_manifest(root)
-    reader = DirectoryReader(root, manifest.files)
+    reader = DirectoryReader(root, manifest.files, manifest.arrays)
     reader.verify()
     target = reader.read_json(TARGET_NAME, Target)
-    qgraph = read_qgraph(reader)
+    weight_step = target.chip.registers.weight_mixed_sign.step
+    qgraph = read_qgraph(reader, weight_step)
     placement = reader.read_json(PLACEMENT_NAME, PlacementDoc)
-    tables = read_tables(reader)
+    tables = read_tables(reader, weight_step)
     problems = table_problems(tables, target) or placement_problems(placement, tables)
     if problems:
         raise ArtifactError(f"build {root} fails its index checks against {target.name}", problems)

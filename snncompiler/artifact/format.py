@@ -3,7 +3,13 @@
 Models are strict and reject unknown keys, so a file that does not follow the format is
 refused on load with the file and key named (see :mod:`snncompiler.artifact`, whose docstring
 lists the files). Arrays live beside the JSON as ``.npy`` files; the JSON names their shapes
-and meanings.
+and meanings, and the manifest each array's integer type (:mod:`snncompiler.artifact.dtypes`).
+
+Schema version 2 stores every array in the narrowest integer type that holds its values,
+synapse weights as the chip's weight field ``W / weight_step`` (``weight_step`` = the
+target's mixed-sign weight step, 2: the 8-bit field of mixed-sign mode) and the synapse
+offsets as runs of consecutive offsets (see :mod:`snncompiler.artifact.tables`). Version 1
+(every array ``int64``) is refused with a message saying to recompile.
 """
 
 from __future__ import annotations
@@ -15,7 +21,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from snncompiler.recipe import Recipe
 
 #: Bumped whenever a file's meaning changes; :func:`snncompiler.artifact.load` refuses others.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+
+#: The integer types an array of a build may be stored in.
+IntegerDType = Literal["uint8", "int8", "uint16", "int16", "uint32", "int32", "int64"]
 
 Sha256 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
 NonNegative = Annotated[int, Field(ge=0)]
@@ -44,7 +53,8 @@ class Manifest(_Strict):
     """``manifest.json``: what the build is, what made it, and every other file's fingerprint.
 
     ``inputs`` are the model files (by the path the recipe gave); ``files`` every file of the
-    build but the manifest itself, by path relative to the build directory.
+    build but the manifest itself, by path relative to the build directory; ``arrays`` the
+    integer type each ``.npy`` file of ``files`` is stored in.
     """
 
     format: Literal["snncompiler-build"] = "snncompiler-build"
@@ -54,6 +64,7 @@ class Manifest(_Strict):
     inputs: dict[str, FileEntry]
     recipe: Recipe
     files: dict[str, FileEntry]
+    arrays: dict[str, IntegerDType]
 
 
 class CompartmentDoc(_Strict):
@@ -70,8 +81,9 @@ class CompartmentDoc(_Strict):
 class LayerDoc(_Strict):
     """One :class:`~snncompiler.qgraph.QuantizedLayer`; arrays in ``qgraph/``.
 
-    ``qgraph/layer{index:03d}_weight.npy`` (int64, ``weight_shape``) and, when ``has_bias``,
-    ``qgraph/layer{index:03d}_bias_mant.npy`` (int64, one per neuron).
+    ``qgraph/layer{index:03d}_weight.npy`` (the weight field ``W / weight_step`` of
+    :class:`QGraphDoc`, ``weight_shape``) and, when ``has_bias``,
+    ``qgraph/layer{index:03d}_bias_mant.npy`` (one per neuron).
     """
 
     index: NonNegative
@@ -92,8 +104,10 @@ class LayerDoc(_Strict):
 
 
 class QGraphDoc(_Strict):
-    """``qgraph.json``: the quantized network, layers in order."""
+    """``qgraph.json``: the quantized network, layers in order; weights are stored divided by
+    ``weight_step`` (the target's mixed-sign step)."""
 
+    weight_step: int = Field(gt=0)
     input_name: str
     input_shape: Shape
     vmin: int
@@ -164,7 +178,6 @@ class PlacementDoc(_Strict):
     layers: tuple[LayerPlacementDoc, ...]
 
 
-
 class LayerInfoDoc(_Strict):
     """A layer as the tables know it (:class:`~snncompiler.tables.LayerInfo`)."""
 
@@ -199,10 +212,12 @@ class TablesDoc(_Strict):
     """``tables.json``: the tables' global facts, their layers and every core's counts.
 
     ``event_map_height``/``event_map_width`` are set when the build has an event map
-    (a ``(2, H, W)`` input), else None.
+    (a ``(2, H, W)`` input), else None. Synapse weights are stored divided by
+    ``weight_step`` (the target's mixed-sign step).
     """
 
     target_name: str
+    weight_step: int = Field(gt=0)
     weight_shift: NonNegative
     threshold_shift: NonNegative
     input_name: str

@@ -1,7 +1,8 @@
 """Deterministic files in, verified files out: the byte level of a build directory.
 
 :class:`DirectoryWriter` writes JSON (sorted keys, fixed indentation, no NaN) and ``.npy``
-arrays (little-endian, C order, format 1.0 header: no timestamps anywhere) and fingerprints
+arrays (little-endian, C order, format 1.0 header: no timestamps anywhere; each integer array
+in the narrowest type that holds it, :mod:`snncompiler.artifact.dtypes`) and fingerprints
 each file it writes. :func:`write_atomically` fills a temporary folder beside the destination
 and moves it into place only once complete. :class:`DirectoryReader` checks every file against
 the manifest's sha256 and size before anything is parsed, and parses arrays with
@@ -23,7 +24,8 @@ from typing import Any, TypeVar
 import numpy as np
 from pydantic import BaseModel, ValidationError
 
-from snncompiler.artifact.format import FileEntry
+from snncompiler.artifact.dtypes import dtype_problem, narrowest_dtype
+from snncompiler.artifact.format import FileEntry, IntegerDType
 from snncompiler.errors import ArtifactError
 from snncompiler.schema import validation_problems
 
@@ -48,11 +50,13 @@ def fingerprint(path: Path) -> FileEntry:
 
 
 class DirectoryWriter:
-    """Writes files under ``root`` and records each one's :class:`FileEntry`."""
+    """Writes files under ``root`` and records each one's :class:`FileEntry` (and each
+    array's stored type in ``dtypes``)."""
 
     def __init__(self, root: Path) -> None:
         self.root = root
         self.entries: dict[str, FileEntry] = {}
+        self.dtypes: dict[str, IntegerDType] = {}
 
     def _path(self, name: str) -> Path:
         path = self.root / name
@@ -67,11 +71,14 @@ class DirectoryWriter:
         self.write_bytes(name, encode_json(data))
 
     def write_array(self, name: str, array: np.ndarray) -> None:
-        """Write ``array`` as ``.npy``: explicit little-endian dtype, C order, header 1.0."""
-        array = np.ascontiguousarray(array, dtype=np.asarray(array).dtype.newbyteorder("<"))
+        """Write the integer ``array`` as ``.npy`` in the narrowest type holding its values:
+        explicit little-endian dtype, C order, header 1.0."""
+        dtype = narrowest_dtype(array)
+        array = np.ascontiguousarray(array, dtype=np.dtype(dtype).newbyteorder("<"))
         with self._path(name).open("wb") as handle:
             np.lib.format.write_array(handle, array, version=(1, 0), allow_pickle=False)
         self.entries[name] = fingerprint(self.root / name)
+        self.dtypes[name] = dtype
 
 
 def _replace_directory(staged: Path, dest: Path) -> None:
@@ -122,11 +129,14 @@ def write_atomically(dest: Path, fill: Callable[[DirectoryWriter], None]) -> Pat
 
 
 class DirectoryReader:
-    """Reads a build's files after :meth:`verify` has checked them against the manifest."""
+    """Reads a build's files after :meth:`verify` has checked them against the manifest;
+    ``dtypes`` are the arrays' declared types."""
 
-    def __init__(self, root: Path, entries: dict[str, FileEntry]) -> None:
+    def __init__(self, root: Path, entries: dict[str, FileEntry],
+                 dtypes: dict[str, IntegerDType]) -> None:
         self.root = root
         self.entries = entries
+        self.dtypes = dtypes
 
     def verify(self) -> None:
         """Every listed file present with its size and sha256, and no unlisted file.
@@ -159,18 +169,21 @@ class DirectoryReader:
         """Parse ``name`` with ``model``; a schema violation names the file and key."""
         return parse_json(self.root / name, model)
 
-    def read_array(self, name: str, dtype: np.dtype | type, ndim: int) -> np.ndarray:
-        """Load ``name`` (no pickles) and check its dtype and number of dimensions."""
+    def read_array(self, name: str, ndim: int) -> np.ndarray:
+        """Load ``name`` (no pickles), check its declared type and number of dimensions, and
+        return it widened to ``int64``."""
         if name not in self.entries:
             raise ArtifactError(f"build {self.root} lacks {name}", ["rebuild it with snnc compile"])
         try:
             array = np.load(io.BytesIO((self.root / name).read_bytes()), allow_pickle=False)
         except ValueError as exc:
             raise ArtifactError(f"{self.root / name} is not a valid .npy array: {exc}") from None
-        if array.dtype != np.dtype(dtype) or array.ndim != ndim:
-            raise ArtifactError(f"{self.root / name}: expected {ndim}-d {np.dtype(dtype)}, got "
-                                f"{array.ndim}-d {array.dtype}")
-        return array
+        problem = dtype_problem(name, array, self.dtypes.get(name))
+        if problem is not None:
+            raise ArtifactError(f"build {self.root}: {problem}", ["rebuild it with snnc compile"])
+        if array.ndim != ndim:
+            raise ArtifactError(f"{self.root / name}: expected {ndim}-d, got {array.ndim}-d")
+        return array.astype(np.int64)
 
 
 def parse_json(path: Path, model: type[Model]) -> Model:

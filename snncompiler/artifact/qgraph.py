@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from snncompiler.artifact.format import CompartmentDoc, LayerDoc, QGraphDoc
+from snncompiler.artifact.encoding import check_weight_step, weight_field
 from snncompiler.artifact.io import DirectoryReader, DirectoryWriter
 from snncompiler.errors import ArtifactError
 from snncompiler.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
@@ -37,17 +38,17 @@ def _layer_doc(index: int, layer: QuantizedLayer) -> LayerDoc:
             bias_exp=int(params.bias_exp), has_bias=bool(params.bias_mant.size)))
 
 
-def write_qgraph(writer: DirectoryWriter, qgraph: QuantizedGraph) -> None:
-    """Write ``qgraph.json`` and the layers' weight and bias arrays (int64)."""
+def write_qgraph(writer: DirectoryWriter, qgraph: QuantizedGraph, weight_step: int) -> None:
+    """Write ``qgraph.json`` and the layers' weight fields (``W / weight_step``) and bias arrays."""
     docs = []
     for index, layer in enumerate(qgraph.layers):
         weight_name, bias_name = _array_names(index)
-        writer.write_array(weight_name, np.asarray(layer.weight, dtype=np.int64))
+        writer.write_array(weight_name, weight_field(layer.weight, weight_step))
         if layer.compartment.bias_mant.size:
             writer.write_array(bias_name, np.asarray(layer.compartment.bias_mant, np.int64).ravel())
         docs.append(_layer_doc(index, layer))
     writer.write_json(QGRAPH_NAME, QGraphDoc(
-        input_name=qgraph.input_name, input_shape=tuple(map(int, qgraph.input_shape)),
+        weight_step=weight_step, input_name=qgraph.input_name, input_shape=tuple(map(int, qgraph.input_shape)),
         vmin=int(qgraph.vmin), vmax=int(qgraph.vmax), layers=tuple(docs)))
 
 
@@ -74,9 +75,11 @@ def _layer_problems(doc: LayerDoc, index: int, known_sources: set[str]) -> list[
     return problems
 
 
-def read_qgraph(reader: DirectoryReader) -> QuantizedGraph:
-    """Load the quantized network, checking every shape (see module docstring)."""
+def read_qgraph(reader: DirectoryReader, weight_step: int) -> QuantizedGraph:
+    """Load the quantized network of a build for a target whose mixed-sign weight step is
+    ``weight_step``, checking every shape (see module docstring)."""
     doc = reader.read_json(QGRAPH_NAME, QGraphDoc)
+    check_weight_step(doc.weight_step, weight_step, f"{reader.root / QGRAPH_NAME}")
     problems: list[str] = []
     known = {doc.input_name}
     for index, layer in enumerate(doc.layers):
@@ -87,9 +90,9 @@ def read_qgraph(reader: DirectoryReader) -> QuantizedGraph:
     layers = []
     for layer in doc.layers:
         weight_name, bias_name = _array_names(layer.index)
-        weight = reader.read_array(weight_name, np.int64, len(layer.weight_shape))
+        weight = reader.read_array(weight_name, len(layer.weight_shape)) * doc.weight_step
         n_neurons = int(np.prod(layer.out_shape))
-        bias = (reader.read_array(bias_name, np.int64, 1) if layer.compartment.has_bias
+        bias = (reader.read_array(bias_name, 1) if layer.compartment.has_bias
                 else np.zeros(0, np.int64))
         if weight.shape != layer.weight_shape or bias.size not in (0, n_neurons):
             raise ArtifactError(f"build {reader.root}: layer {layer.name} arrays have shapes "

@@ -3,12 +3,22 @@
 Each per-core array of :class:`~snncompiler.tables.CoreTables` is stored once for all cores,
 concatenated in core order, as ``cores/<table>_<field>.npy`` (``cores/synapses_weight.npy``);
 ``tables.json`` gives each core's counts, so core ``k``'s slice of an array whose count is
-``n`` starts at ``sum(n of cores < k)``. CSR ``ptr`` arrays are stored per core as they are
-(``n + 1`` entries each, starting at 0). The file count does not grow with the core count.
+``n`` starts at ``sum(n of cores < k)``. The file count does not grow with the core count.
+
+Stored encoded, all exactly invertible (:mod:`snncompiler.artifact.encoding`):
+
+* a CSR ``ptr`` as its per-source entry counts ``diff(ptr)``: ``cores/<table>_counts.npy``
+  (``n`` entries per core), ``event_map/counts.npy``, ``input_routes/counts.npy``;
+* ``synapses.weight`` as the chip's weight field ``W / TablesDoc.weight_step``;
+* ``synapses.offset`` (concatenated over cores) as runs of consecutive offsets,
+  ``cores/synapses_offset_{start,length}.npy`` (a dense run costs two numbers, not 64);
+* the input routes: with an event map (a ``(2, H, W)`` input) only the event map
+  ``event_map/{counts,chip,core,axon}.npy`` is stored and the routes by input neuron are
+  its re-indexing (:func:`~snncompiler.tables.routes_of`); else
+  ``input_routes/{counts,chip,core,axon}.npy``.
 
 Global tables: ``addresses/{chip,core,compartment}.npy`` (the neuron address table, layers
-concatenated in order, ``n_neurons`` each), ``input_routes/{ptr,chip,core,axon}.npy`` and,
-when the input is ``(2, H, W)``, the event map ``event_map/{offsets,chip,core,axon}.npy``.
+concatenated in order, ``n_neurons`` each).
 """
 
 from __future__ import annotations
@@ -17,17 +27,20 @@ from collections.abc import Callable
 
 import numpy as np
 
+from snncompiler.artifact.encoding import (
+    check_weight_step, decode_counts, decode_runs, encode_runs, weight_field)
 from snncompiler.artifact.format import CoreCountsDoc, LayerInfoDoc, TablesDoc
 from snncompiler.artifact.io import DirectoryReader, DirectoryWriter
 from snncompiler.errors import ArtifactError
 from snncompiler.event_map import EventMap
 from snncompiler.tables import (
     CompartmentTable, CoreTables, InputAxonTable, LayerInfo, NeuronAddresses, Routes,
-    SynapseTable, Tables)
+    SynapseTable, Tables, routes_of)
 
 TABLES_NAME = "tables.json"
 
-#: ``(table attribute, field, count of one core's entries)`` of every per-core array.
+#: ``(table attribute, field, count of one core's entries)`` of every per-core array
+#: (a ``ptr`` is stored as its ``count`` entry counts).
 CORE_ARRAYS: tuple[tuple[str, str, Callable[[CoreCountsDoc], int]], ...] = (
     *(("compartments", field, lambda c: c.n_compartments)
       for field in ("layer", "neuron", "profile", "bias_mant", "bias_exp")),
@@ -35,16 +48,17 @@ CORE_ARRAYS: tuple[tuple[str, str, Callable[[CoreCountsDoc], int]], ...] = (
       for field in ("profile_decay_u", "profile_decay_v", "profile_refract_delay",
                     "profile_threshold")),
     ("compartments", "threshold_vth_mant", lambda c: c.n_thresholds),
-    ("synapses", "ptr", lambda c: c.n_lists + 1),
+    ("synapses", "ptr", lambda c: c.n_lists),
     *(("synapses", field, lambda c: c.n_synapses) for field in ("offset", "weight")),
     *(("synapses", field, lambda c: c.n_lists)
       for field in ("wgt_exp", "storage", "delay_bits", "words")),
     *(("input_axons", field, lambda c: c.n_input_axons) for field in ("list", "base")),
-    ("output_axons", "ptr", lambda c: c.n_compartments + 1),
+    ("output_axons", "ptr", lambda c: c.n_compartments),
     *(("output_axons", field, lambda c: c.n_output_axons) for field in ("chip", "core", "axon")),
 )
-ROUTE_FIELDS = ("ptr", "chip", "core", "axon")
-EVENT_MAP_FIELDS = ("offsets", "chip", "core", "axon")
+OFFSET_NAME = "cores/synapses_offset"
+WEIGHT_NAME = "cores/synapses_weight.npy"
+ROUTE_FIELDS = ("chip", "core", "axon")
 ADDRESS_FIELDS = ("chip", "core", "compartment")
 
 
@@ -62,22 +76,44 @@ def _concat(arrays: list[np.ndarray]) -> np.ndarray:
     return np.concatenate([np.asarray(a, np.int64).ravel() for a in arrays] or [np.zeros(0, np.int64)])
 
 
-def write_tables(writer: DirectoryWriter, tables: Tables) -> None:
-    """Write ``tables.json`` and every table array (int64), see module docstring."""
+def _core_name(table: str, field: str) -> str:
+    return f"cores/{table}_{'counts' if field == 'ptr' else field}.npy"
+
+
+def _write_core_arrays(writer: DirectoryWriter, cores: tuple[CoreTables, ...], weight_step: int) -> None:
     for table, field, _ in CORE_ARRAYS:
-        writer.write_array(f"cores/{table}_{field}.npy",
-                           _concat([getattr(getattr(core, table), field) for core in tables.cores]))
+        arrays = [getattr(getattr(core, table), field) for core in cores]
+        values = _concat([np.diff(a) for a in arrays] if field == "ptr" else arrays)
+        if (table, field) == ("synapses", "offset"):
+            start, length = encode_runs(values)
+            writer.write_array(f"{OFFSET_NAME}_start.npy", start)
+            writer.write_array(f"{OFFSET_NAME}_length.npy", length)
+        elif _core_name(table, field) == WEIGHT_NAME:
+            writer.write_array(WEIGHT_NAME, weight_field(values, weight_step))
+        else:
+            writer.write_array(_core_name(table, field), values)
+
+
+def _write_routes(writer: DirectoryWriter, folder: str, routes: Routes) -> None:
+    writer.write_array(f"{folder}/counts.npy", np.diff(routes.ptr))
+    for field in ROUTE_FIELDS:
+        writer.write_array(f"{folder}/{field}.npy", getattr(routes, field))
+
+
+def write_tables(writer: DirectoryWriter, tables: Tables, weight_step: int) -> None:
+    """Write ``tables.json`` and every table array, see module docstring."""
+    _write_core_arrays(writer, tables.cores, weight_step)
     for field in ADDRESS_FIELDS:
         writer.write_array(f"addresses/{field}.npy",
                            _concat([getattr(a, field) for a in tables.neuron_addresses]))
-    for field in ROUTE_FIELDS:
-        writer.write_array(f"input_routes/{field}.npy", _concat([getattr(tables.input_routes, field)]))
-    if tables.event_map is not None:
-        for field in EVENT_MAP_FIELDS:
-            writer.write_array(f"event_map/{field}.npy", _concat([getattr(tables.event_map, field)]))
     em = tables.event_map
+    if em is None:
+        _write_routes(writer, "input_routes", tables.input_routes)
+    else:
+        _write_routes(writer, "event_map", Routes(em.offsets, em.chip, em.core, em.axon))
     writer.write_json(TABLES_NAME, TablesDoc(
-        target_name=tables.target_name, weight_shift=int(tables.weight_shift),
+        target_name=tables.target_name, weight_step=weight_step,
+        weight_shift=int(tables.weight_shift),
         threshold_shift=int(tables.threshold_shift), input_name=tables.input_name,
         input_shape=tuple(map(int, tables.input_shape)),
         layers=tuple(LayerInfoDoc(name=l.name, neuron_name=l.neuron_name, source=l.source,
@@ -94,12 +130,31 @@ def _split(array: np.ndarray, counts: list[int], name: str) -> list[np.ndarray]:
     return np.split(array, np.cumsum(counts)[:-1]) if counts else []
 
 
+def _read_offsets(reader: DirectoryReader, n_synapses: int) -> np.ndarray:
+    """Decode ``cores/synapses_offset_{start,length}.npy`` (see module docstring)."""
+    start = reader.read_array(f"{OFFSET_NAME}_start.npy", 1)
+    length = reader.read_array(f"{OFFSET_NAME}_length.npy", 1)
+    if start.size != length.size or np.any(length <= 0) or int(length.sum()) != n_synapses:
+        raise ArtifactError(f"build {reader.root}: {OFFSET_NAME}_{{start,length}}.npy are not "
+                            f"runs covering the {n_synapses} synapses {TABLES_NAME} counts")
+    return decode_runs(start, length)
+
+
+def _read_core_field(reader: DirectoryReader, doc: TablesDoc, table: str, field: str,
+                     counts: list[int]) -> list[np.ndarray]:
+    name = _core_name(table, field)
+    if (table, field) == ("synapses", "offset"):
+        return _split(_read_offsets(reader, sum(counts)), counts, name)
+    values = reader.read_array(name, 1)
+    if name == WEIGHT_NAME:
+        values = values * doc.weight_step
+    parts = _split(values, counts, name)
+    return [decode_counts(part, name) for part in parts] if field == "ptr" else parts
+
+
 def _read_cores(reader: DirectoryReader, doc: TablesDoc) -> tuple[CoreTables, ...]:
-    fields: dict[tuple[str, str], list[np.ndarray]] = {}
-    for table, field, count in CORE_ARRAYS:
-        name = f"cores/{table}_{field}.npy"
-        fields[table, field] = _split(reader.read_array(name, np.int64, 1),
-                                      [count(c) for c in doc.cores], name)
+    fields = {(table, field): _read_core_field(reader, doc, table, field, [count(c) for c in doc.cores])
+              for table, field, count in CORE_ARRAYS}
     cores = []
     for k, counts in enumerate(doc.cores):
         part = {key: arrays[k] for key, arrays in fields.items()}
@@ -113,18 +168,31 @@ def _read_cores(reader: DirectoryReader, doc: TablesDoc) -> tuple[CoreTables, ..
     return tuple(cores)
 
 
-def read_tables(reader: DirectoryReader) -> Tables:
-    """Load the tables (array lengths checked; index ranges by :mod:`snncompiler.artifact.checks`)."""
+def _read_routes(reader: DirectoryReader, folder: str) -> Routes:
+    ptr = decode_counts(reader.read_array(f"{folder}/counts.npy", 1), f"{folder}/counts.npy")
+    return Routes(ptr, *(reader.read_array(f"{folder}/{field}.npy", 1) for field in ROUTE_FIELDS))
+
+
+def read_tables(reader: DirectoryReader, weight_step: int) -> Tables:
+    """Load the tables (array lengths checked; index ranges by :mod:`snncompiler.artifact.checks`)
+    of a build for a target whose mixed-sign weight step is ``weight_step``."""
     doc = reader.read_json(TABLES_NAME, TablesDoc)
-    addresses = {f: _split(reader.read_array(f"addresses/{f}.npy", np.int64, 1),
+    check_weight_step(doc.weight_step, weight_step, f"{reader.root / TABLES_NAME}")
+    addresses = {f: _split(reader.read_array(f"addresses/{f}.npy", 1),
                            [l.n_neurons for l in doc.layers], f"addresses/{f}.npy")
                  for f in ADDRESS_FIELDS}
-    routes = Routes(**{f: reader.read_array(f"input_routes/{f}.npy", np.int64, 1) for f in ROUTE_FIELDS})
     event_map = None
     if doc.event_map_height is not None and doc.event_map_width is not None:
-        event_map = EventMap(height=doc.event_map_height, width=doc.event_map_width,
-                             **{f: reader.read_array(f"event_map/{f}.npy", np.int64, 1)
-                                for f in EVENT_MAP_FIELDS})
+        by_address = _read_routes(reader, "event_map")
+        event_map = EventMap(doc.event_map_height, doc.event_map_width, by_address.ptr,
+                             by_address.chip, by_address.core, by_address.axon)
+        if by_address.n_sources != event_map.n_addresses:
+            raise ArtifactError(f"build {reader.root}: event_map/ has {by_address.n_sources} "
+                                f"addresses, a {event_map.height}x{event_map.width} input has "
+                                f"{event_map.n_addresses}")
+        routes = routes_of(event_map)
+    else:
+        routes = _read_routes(reader, "input_routes")
     return Tables(
         target_name=doc.target_name, weight_shift=doc.weight_shift,
         threshold_shift=doc.threshold_shift, input_name=doc.input_name,

@@ -15,14 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snncompiler.event_map import EventMap, address_to_neuron
 from snncompiler.passes.layout import SynapseFormat, grid_shape
 from snncompiler.passes.partition import LayerPartition
 from snncompiler.passes.patterns import conv_synapses, dense_synapses
 from snncompiler.passes.place import Placement, tile_pieces
 from snncompiler.qgraph import QuantizedGraph, QuantizedLayer
 from snncompiler.tables import (CompartmentTable, CoreTables, InputAxonTable, LayerInfo,
-                                NeuronAddresses, Routes, SynapseTable, Tables, expand_ranges)
+                                NeuronAddresses, Routes, SynapseTable, Tables, event_map_of)
 from snncompiler.target import Target
 
 
@@ -172,7 +171,7 @@ def build_tables(qgraph: QuantizedGraph, placement: Placement, target: Target) -
     regs = target.chip.registers
     return Tables(target.name, regs.weight_shift, regs.threshold_shift, qgraph.input_name,
                   tuple(qgraph.input_shape), layers, tuple(tables), tuple(addresses), input_routes,
-                  _event_map(qgraph, input_routes))
+                  event_map_of(tuple(qgraph.input_shape), input_routes))
 
 
 def _with_output_axons(qgraph, placement, slots, addresses, cores) -> list[CoreTables]:
@@ -195,16 +194,3 @@ def _with_output_axons(qgraph, placement, slots, addresses, cores) -> list[CoreT
         routes = _csr(comps.n_compartments, src_comp[lo:hi], chip[lo:hi], core[lo:hi], axon[lo:hi])
         tables.append(CoreTables(chip_id, core_id, comps, synapses, axons, routes))
     return tables
-
-
-def _event_map(qgraph: QuantizedGraph, routes: Routes) -> EventMap | None:
-    """The input routes by address (Eq. 3) for a ``(2, H, W)`` input, else None."""
-    shape = tuple(qgraph.input_shape)
-    if len(shape) != 3 or shape[0] != 2:
-        return None
-    _, height, width = shape
-    neuron = address_to_neuron(np.arange(2 * height * width), height, width)
-    counts = np.diff(routes.ptr)[neuron]
-    entry = expand_ranges(routes.ptr[neuron], counts)
-    ptr = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
-    return EventMap(height, width, ptr, routes.chip[entry], routes.core[entry], routes.axon[entry])
