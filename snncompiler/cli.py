@@ -16,7 +16,7 @@ from snncompiler.errors import SnncError
 
 #: Sub-command modules under snncompiler.commands, each with ``register(subparsers)``.
 COMMAND_MODULES = ("targets", "compile", "events", "kep", "export", "inspect", "dataset", "train",
-                   "simulate", "verify", "evaluate", "demo")
+                   "simulate", "verify", "run", "evaluate", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -88,3 +88,12 @@ class ExportError(SnncError):
 class TableCheckError(SnncError):
     """Emitted tables break an invariant (a neuron placed twice or never, a core over a
     limit, a route to nowhere): a compiler bug or a tampered build."""
+
+
+class SourceError(SnncError):
+    """An event source for the robot loop cannot be opened (a port in use, no camera, no
+    dv-processing)."""
+
+
+class ChassisError(SnncError):
+    """The chassis controller's serial port is missing, silent or answers wrongly."""
