@@ -13,7 +13,8 @@ from snncompiler.report.quantization import format_quantization_report, quantiza
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("compile", help="compile a model for a Loihi target")
-    parser.add_argument("model", nargs="?", help="model file (.py definition, .pt2, .nir)")
+    parser.add_argument("model", nargs="?", help="model file: a self-describing checkpoint (snnc train, snnc "
+                        "pack), a .py definition, a torch.export archive (any suffix), .nir")
     parser.add_argument("--config", help="YAML recipe; flags given here override it")
     parser.add_argument("--weights", help="state_dict checkpoint for a .py model definition")
     parser.add_argument("--target", help="target name (see `snnc targets`) or board YAML path")

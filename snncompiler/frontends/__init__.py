@@ -2,8 +2,10 @@
 
 * :func:`trace` (torch.fx, :mod:`.torch_fx`), with converters registered by type in
   :mod:`.converters` (``@converts(nn.Conv2d)``);
-* :func:`load_model` (:mod:`.model_files`): a ``.py`` definition (+ state_dict), a
-  ``torch.export`` ``.pt2`` archive (:mod:`.export_archive`, read without unpickling), ``.nir``.
+* :func:`load_model` (:mod:`.model_files`): a self-describing checkpoint (:mod:`.checkpoint`,
+  built by :mod:`.sequential` from its plain-data architecture), a ``.py`` definition
+  (+ state_dict), a ``torch.export`` archive (:mod:`.export_archive`, read without
+  unpickling), ``.nir``.
 """
 
 from snncompiler.frontends.converters import converts

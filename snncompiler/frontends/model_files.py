@@ -2,6 +2,10 @@
 
 Formats, chosen by what the file is:
 
+``model.pt`` (a self-describing checkpoint, ``snnc train`` / ``snnc pack``)
+    A state_dict with its architecture as plain data, read with ``torch.load(weights_only=True)``
+    and built from the description (:mod:`snncompiler.frontends.checkpoint`). It also serves
+    as the weights of a definition.
 ``model.py`` (a model definition)
     Python defining ``build() -> nn.Module`` and optionally ``INPUT_SHAPE`` (per sample,
     channels first) and ``example_input()`` (time-major ``[T, B, ...]``). It is *imported*,
@@ -11,14 +15,14 @@ Formats, chosen by what the file is:
 ``weights.pt`` (a state_dict) with a definition
     Loaded only with ``torch.load(weights_only=True)``; keys and shapes must match the built
     module exactly (every missing, unexpected or mis-shaped key is listed).
-``model.pt2`` (``torch.export.save``)
+``model.pt2`` (``torch.export.save``, under any suffix)
     Self-contained; read without unpickling by :mod:`snncompiler.frontends.export_archive`.
 ``model.nir``
     Read by :func:`snncompiler.frontends.nir_import.read_nir`.
 
 Refused, with how to save the model instead: a pickled module (``torch.save(model)``: it only
 loads by running pickled code), a TorchScript archive (``snncompiler.nn`` cannot be scripted)
-and a state_dict without a definition.
+and a bare state_dict without a definition.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ import torch
 from torch import nn
 
 from snncompiler import ir
+from snncompiler.architecture import Architecture
 from snncompiler.errors import ModelFormatError
 from snncompiler.frontends.torch_fx import trace
 
@@ -49,8 +54,10 @@ _STATE_DICT_WRAPPERS = ("state_dict", "model_state_dict", "model")
 class LoadedModel:
     """A model file read into a graph.
 
-    ``module`` is the torch module when the format has one (a definition file), else None.
-    ``sha256`` maps every file read to its hex digest; ``source`` says what was read.
+    ``module`` is the torch module when the format has one (a definition file, a
+    self-describing checkpoint), else None; ``architecture`` its plain-data description when
+    the file holds one. ``sha256`` maps every file read to its hex digest; ``source`` says
+    what was read.
     """
 
     graph: ir.Graph
@@ -58,6 +65,7 @@ class LoadedModel:
     input_shape: tuple[int, ...]
     source: str
     sha256: dict[str, str] = field(default_factory=dict)
+    architecture: Architecture | None = None
 
 
 def sha256_file(path: Path) -> str:
@@ -78,8 +86,27 @@ def _is_torchscript(path: Path) -> bool:
         return any(n.endswith("constants.pkl") or "/code/" in n for n in archive.namelist())
 
 
+def read_torch_file(path: Path):
+    """What ``torch.load(path, weights_only=True)`` gives (never unpickles code).
+
+    Raises
+    ------
+    ModelFormatError
+        The file holds pickled Python objects or is not a torch file.
+    """
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        raise ModelFormatError(f"{path} holds pickled Python objects (a torch.save(model) of the whole "
+                               "module?); it is refused because loading it would run arbitrary code",
+                               [f"fix: {HOW_TO_SAVE}"]) from exc
+    except Exception as exc:  # not a torch file at all: torch raises assorted errors
+        raise ModelFormatError(f"{path} is not a torch checkpoint", [f"{type(exc).__name__}: {exc}"]) from exc
+
+
 def load_state_dict(path: Path) -> dict[str, torch.Tensor]:
-    """A state_dict read with ``torch.load(weights_only=True)`` (never unpickles code).
+    """A state_dict read with ``torch.load(weights_only=True)`` (never unpickles code); from a
+    self-describing checkpoint (:mod:`.checkpoint`), its validated state_dict.
 
     Raises
     ------
@@ -87,14 +114,14 @@ def load_state_dict(path: Path) -> dict[str, torch.Tensor]:
         The file holds a pickled module or anything but a dict of tensors.
     """
     path = _check_file(Path(path), "weights file")
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        raise ModelFormatError(f"{path} holds pickled Python objects (a torch.save(model) of the whole "
-                               "module?); it is refused because loading it would run arbitrary code",
-                               [f"fix: {HOW_TO_SAVE}"]) from exc
-    except Exception as exc:  # not a torch file at all: torch raises assorted errors
-        raise ModelFormatError(f"{path} is not a torch checkpoint", [f"{type(exc).__name__}: {exc}"]) from exc
+    return _state_dict_of(path, read_torch_file(path))
+
+
+def _state_dict_of(path: Path, data) -> dict[str, torch.Tensor]:
+    """The state_dict in ``data`` (``torch.load`` of ``path``), or why it is none."""
+    from snncompiler.frontends.checkpoint import is_checkpoint, parse_checkpoint  # it imports this module
+    if is_checkpoint(data):
+        return parse_checkpoint(path, data).state_dict
     if isinstance(data, dict) and len(data) == 1 and next(iter(data)) in _STATE_DICT_WRAPPERS:
         data = next(iter(data.values()))
     if not isinstance(data, dict) or not all(isinstance(v, torch.Tensor) for v in data.values()):
@@ -103,15 +130,16 @@ def load_state_dict(path: Path) -> dict[str, torch.Tensor]:
     return data
 
 
-def _check_keys(path: Path, state: dict[str, torch.Tensor], module: nn.Module) -> None:
-    """Strict matching: list every missing, unexpected and mis-shaped key."""
+def check_keys(state: dict[str, torch.Tensor], module: nn.Module, summary: str) -> None:
+    """Strict matching: raise ``ModelFormatError(summary)`` listing every missing, unexpected
+    and mis-shaped key."""
     expected = module.state_dict()
     problems = [f"missing key {k!r} (shape {tuple(v.shape)})" for k, v in expected.items() if k not in state]
     problems += [f"unexpected key {k!r}" for k in state if k not in expected]
     problems += [f"{k!r}: checkpoint shape {tuple(state[k].shape)}, model shape {tuple(v.shape)}"
                  for k, v in expected.items() if k in state and state[k].shape != v.shape]
     if problems:
-        raise ModelFormatError(f"the weights in {path} do not match the model definition", problems)
+        raise ModelFormatError(summary, problems)
 
 
 def _import_definition(path: Path):
@@ -158,7 +186,7 @@ def _load_definition(path: Path, weights: Path | None, input_shape) -> LoadedMod
         source = f"model definition {path} with random weights seeded 0 (no {beside.name} beside it)"
     else:
         state = load_state_dict(weights)
-        _check_keys(weights, state, module)
+        check_keys(state, module, f"the weights in {weights} do not match the model definition")
         module.load_state_dict(state, strict=True)
         digests[str(weights)] = sha256_file(weights)
         source = f"model definition {path} with the state_dict {weights}"
@@ -182,15 +210,21 @@ def _load_other(path: Path, input_shape) -> LoadedModel:
         from snncompiler.frontends.export_archive import is_export_archive, read_export_archive
         if is_export_archive(path):
             graph = read_export_archive(path)
-            return LoadedModel(graph, None, _input_shape_of(graph), f"torch.export archive {path}", digests)
+            suffix = "" if path.suffix == ".pt2" else f", read as one under the suffix {path.suffix or '(none)'}"
+            return LoadedModel(graph, None, _input_shape_of(graph), f"torch.export archive {path}{suffix}", digests)
         if _is_torchscript(path):
             raise ModelFormatError(f"{path} is a TorchScript archive, which is not supported "
                                    "(snncompiler.nn modules cannot be scripted)", [f"fix: {HOW_TO_SAVE}"])
-    load_state_dict(path)  # refuses pickled modules and non-torch files with their own message
-    raise ModelFormatError(f"{path} is a state_dict, which holds weights but no architecture",
-                           [f"fix: pass the model definition file with the weights, e.g. "
-                            f"load_model('models/dodgenet.py', weights='{path}') or "
-                            f"snnc compile models/dodgenet.py --weights {path}"])
+    data = read_torch_file(path)
+    from snncompiler.frontends.checkpoint import is_checkpoint, load_checkpoint  # it imports this module
+    if is_checkpoint(data):
+        return load_checkpoint(path, data)
+    _state_dict_of(path, data)  # refuses what is not a state_dict with its own message
+    raise ModelFormatError(f"{path} is a bare state_dict, which holds weights but no architecture",
+                           [f"fix: make it self-describing with snnc pack models/dodgenet.py --weights {path} "
+                            f"-o model.pt (with the model's definition), or pass the definition with the "
+                            f"weights: snnc compile models/dodgenet.py --weights {path}, "
+                            f"load_model('models/dodgenet.py', weights='{path}')"])
 
 
 def load_model(path, *, weights=None, input_shape=None) -> LoadedModel:
@@ -199,7 +233,8 @@ def load_model(path, *, weights=None, input_shape=None) -> LoadedModel:
     Parameters
     ----------
     path
-        A ``.py`` model definition, a ``.pt2`` torch.export archive or a ``.nir`` graph.
+        A ``.py`` model definition, a self-describing checkpoint, a torch.export archive or a
+        ``.nir`` graph.
     weights
         A state_dict checkpoint for a ``.py`` definition (default: ``<stem>.pt`` beside it).
     input_shape
