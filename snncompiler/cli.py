@@ -15,8 +15,8 @@ from snncompiler import __version__
 from snncompiler.errors import SnncError
 
 #: Sub-command modules under snncompiler.commands, each with ``register(subparsers)``.
-COMMAND_MODULES = ("targets", "compile", "events", "kep", "export", "inspect", "dataset", "train",
-                   "simulate", "verify", "run", "evaluate", "demo")
+COMMAND_MODULES = ("targets", "compile", "pack", "events", "kep", "export", "inspect", "dataset",
+                   "train", "simulate", "verify", "run", "evaluate", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -22,6 +22,7 @@ from snncompiler.dodging.train import (TrainConfig, accuracy, batch_input, count
                                        kep_mask, kep_windows, train)
 from snncompiler.errors import ConfigError, EventFormatError, SimulationInputError
 from snncompiler.events.kep import extract_key_events
+from snncompiler.frontends.model_files import load_state_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -171,7 +172,7 @@ def test_short_training_run_lowers_the_loss(tiny_set):
     assert result.best_state is not None
 
 
-def test_train_cli_writes_a_loadable_state_dict(tmp_path, capsys):
+def test_train_cli_writes_a_self_describing_checkpoint(tmp_path, capsys):
     data = tmp_path / "data"
     assert main(["dataset", "synth", "-o", str(data), "--n", "4", "--sets", TRAIN_SET]) == 0
     capsys.readouterr()
@@ -180,8 +181,10 @@ def test_train_cli_writes_a_loadable_state_dict(tmp_path, capsys):
                  "1", "--batch", "4", "--format", "json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["config"]["window_ms"] == 30 and len(summary["history"]) == 1
-    dodgenet.build().load_state_dict(torch.load(out, weights_only=True))
-    assert (tmp_path / "m.pt.checkpoints" / "epoch_001.pt").is_file()
+    for path in (out, tmp_path / "m.pt.checkpoints" / "epoch_001.pt"):
+        data = torch.load(path, weights_only=True)
+        assert data["format"] == "snnc-checkpoint" and data["architecture"]["time"]["steps"] == 30
+        dodgenet.build().load_state_dict(data["state_dict"])
 
 
 def test_kep_augmentation_swaps_in_exactly_the_key_events(tiny_set):
@@ -245,7 +248,7 @@ SHIPPED = ROOT / "models" / "dodgenet.pt"
 @pytest.mark.skipif(not SHIPPED.is_file(), reason="models/dodgenet.pt not trained yet")
 def test_shipped_model_dodges_fresh_indoor_balls():
     model = dodgenet.build()
-    model.load_state_dict(torch.load(SHIPPED, weights_only=True))
+    model.load_state_dict(load_state_dict(SHIPPED))
     # Seed 1000 is not the seed the model was trained on (0).
     samples = synthesize_set("ball_indoor_normal", 8, seed=1000)
     from snncompiler.dodging.train import output_counts

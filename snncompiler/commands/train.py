@@ -9,11 +9,15 @@ from pathlib import Path
 
 import torch
 
+from snncompiler.architecture import TimeSpec
 from snncompiler.commands import add_format_option, print_json
 from snncompiler.dodging.dataset import TRAIN_SET, load_set
 from snncompiler.dodging.actions import DESIRED_COUNTS
 from snncompiler.dodging.train import TrainConfig, train
 from snncompiler.errors import ConfigError
+from snncompiler.events.prepare import DEFAULT_STEP_US
+from snncompiler.frontends.checkpoint import write_checkpoint
+from snncompiler.frontends.sequential import describe_module
 
 #: models/dodgenet.py, the network definition that ships with the project.
 DODGENET_PY = Path(__file__).resolve().parents[2] / "models" / "dodgenet.py"
@@ -23,15 +27,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "train", help="train DodgeNet on the synthetic balls",
         description="Train DodgeNet (models/dodgenet.py) on the indoor normal-light balls of a "
-                    "data set: loss Eq. 9, Adam. Writes the best epoch's state_dict to OUTPUT, "
-                    "a summary to OUTPUT with suffix .json, and every epoch's state_dict to "
+                    "data set: loss Eq. 9, Adam. Writes the best epoch as a self-describing "
+                    "checkpoint (architecture + state_dict, for `snnc compile OUTPUT`) to OUTPUT, "
+                    "a summary to OUTPUT with suffix .json, and every epoch's checkpoint to "
                     "the checkpoint directory.")
     parser.add_argument("--data", required=True, type=Path,
                         help="data set directory (from `snnc dataset synth`)")
     parser.add_argument("--window", type=int, default=100, choices=sorted(DESIRED_COUNTS),
                         help="time window W in ms (default 100)")
     parser.add_argument("-o", "--output", required=True, type=Path,
-                        help="where to write the trained state_dict (.pt)")
+                        help="where to write the trained self-describing checkpoint (.pt)")
     parser.add_argument("--epochs", type=int, default=TrainConfig.epochs,
                         help=f"passes over the training samples (default {TrainConfig.epochs})")
     parser.add_argument("--batch", type=int, default=TrainConfig.batch,
@@ -50,7 +55,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="torch CPU threads (default: torch's choice; 1 is fastest on a "
                              "machine shared with other jobs)")
     parser.add_argument("--checkpoint-dir", type=Path, default=None,
-                        help="state_dict after every epoch (default: OUTPUT.checkpoints/)")
+                        help="checkpoint after every epoch (default: OUTPUT.checkpoints/)")
     add_format_option(parser)
     parser.set_defaults(func=run)
 
@@ -75,11 +80,17 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--threads {args.threads} must be at least 1")
         torch.set_num_threads(args.threads)
     torch.manual_seed(config.seed)
-    model = load_dodgenet_module().build()
+    dodgenet = load_dodgenet_module()
+    model = dodgenet.build()
+    architecture = describe_module(model, dodgenet.INPUT_SHAPE,
+                                   TimeSpec(steps=config.window_ms, step_us=DEFAULT_STEP_US))
+
+    def save(state: dict, path: Path) -> None:
+        write_checkpoint(path, architecture, state)
+
     checkpoints = args.checkpoint_dir or args.output.with_name(args.output.name + ".checkpoints")
-    result = train(model, samples, config, checkpoint_dir=checkpoints)
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(result.best_state, args.output)
+    result = train(model, samples, config, checkpoint_dir=checkpoints, save_state=save)
+    save(result.best_state, args.output)
     summary = result.as_dict() | {"output": str(args.output), "checkpoints": str(checkpoints),
                                   "data": str(args.data)}
     args.output.with_suffix(".json").write_text(json.dumps(summary, indent=2, sort_keys=True)

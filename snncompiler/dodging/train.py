@@ -19,14 +19,17 @@ epoch ``e`` sample ``i`` trains on its key events when :math:`u_{e,i} < F`, with
 draw whatever the batch order). With F > 0 the validation samples are also scored on their
 key events, and the best epoch is picked by the mix
 :math:`(1 - F)\, acc_{raw} + F\, acc_{KEP}`, the accuracy on the training input mix.
-Checkpoints are state_dicts only (loaded back with
-``torch.load(..., weights_only=True)``). Progress goes to stderr.
+Each epoch's checkpoint is written by ``save_state(state_dict, path)`` (default: the bare
+state_dict; ``snnc train`` writes self-describing checkpoints,
+:mod:`snncompiler.frontends.checkpoint`), loaded back with ``torch.load(weights_only=True)``.
+Progress goes to stderr.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -218,8 +221,12 @@ def validate(model: nn.Module, samples: SampleSet, val_idx: np.ndarray, config: 
 
 
 def train(model: nn.Module, samples: SampleSet, config: TrainConfig,
-          checkpoint_dir: str | Path | None = None, verbose: bool = True) -> TrainResult:
-    """Train ``model`` in place; the result holds the history and the best state_dict."""
+          checkpoint_dir: str | Path | None = None, verbose: bool = True,
+          save_state: Callable[[dict, Path], None] = torch.save) -> TrainResult:
+    """Train ``model`` in place; the result holds the history and the best state_dict.
+
+    Every epoch's state_dict goes to ``save_state(state, checkpoint_dir / "epoch_NNN.pt")``.
+    """
     desired_counts(config.window_ms)  # refuse a window without Table 3 counts up front
     if config.epochs < 1 or config.batch < 1:
         raise ConfigError(f"epochs={config.epochs} and batch={config.batch} must be >= 1")
@@ -245,7 +252,7 @@ def train(model: nn.Module, samples: SampleSet, config: TrainConfig,
             result.best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         if checkpoint_dir is not None:
             Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
-            torch.save(model.state_dict(), Path(checkpoint_dir) / f"epoch_{epoch:03d}.pt")
+            save_state(model.state_dict(), Path(checkpoint_dir) / f"epoch_{epoch:03d}.pt")
         if verbose:
             print(f"epoch {epoch}: {row}  ({time.perf_counter() - start:.0f} s)", file=sys.stderr)
     result.seconds = time.perf_counter() - start
