@@ -33,8 +33,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--topic", help="the event topic of a ROS bag holding several")
     parser.add_argument("--serial", metavar="PORT", help="send each action to the chassis controller")
     parser.add_argument("--duration-s", type=float, help="stop a live source after this long")
-    parser.add_argument("--queue-steps", type=int, default=1000,
-                        help="bound of the step queue (oldest steps dropped when full)")
+    parser.add_argument("--queue-steps", type=int,
+                        help="bound of the step queue, oldest steps dropped when full "
+                             "(default: two windows)")
     parser.add_argument("--format", choices=("text", "jsonl"), default="text",
                         help="one human-readable line per window (text) or one JSON object (jsonl)")
     parser.set_defaults(func=run)
@@ -81,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
               flush=True)
 
     try:
-        report = run_loop(source, runtime, on_window, stop=stop, max_steps=args.queue_steps,
+        report = run_loop(source, runtime, on_window, stop=stop,
+                          max_steps=args.queue_steps or 2 * runtime.runner.n_steps,
                           policy="block" if args.speed == 0 else "drop-oldest")
     finally:
         timer.cancel()
