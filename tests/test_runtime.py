@@ -252,3 +252,84 @@ def test_python_api_fed_in_chunks_equals_simulate(build, recording, capsys):
     results += runtime.finish()
     assert [list(r.counts) for r in results] == expected["output_counts"]
     assert [r.action for r in results] == expected["actions"]
+
+
+class FakeStore:
+    def __init__(self, events):
+        self.events = events
+
+    def numpy(self):
+        raw = np.empty(len(self.events), [("timestamp", "<i8"), ("x", "<i2"), ("y", "<i2"),
+                                          ("polarity", "i1")])
+        raw["timestamp"], raw["x"], raw["y"], raw["polarity"] = (
+            self.events["t"], self.events["x"], self.events["y"], self.events["p"])
+        return raw
+
+
+class FakeCapture:
+    """dv-processing's camera as far as the loop uses it: the first one unplugs after three
+    batches of 10 ms, the next one delivers the rest."""
+
+    opened: list[FakeCapture] = []
+
+    def __init__(self, name):
+        rng = np.random.default_rng(len(self.opened))
+        first = 30_000 * len(self.opened)
+        self.batches = [packet_events(rng, first + 10_000 * k, first + 10_000 * (k + 1), 30)
+                        for k in range(3)]
+        self.batches[0]["t"][0] = first
+        self.opened.append(self)
+
+    def isRunning(self):
+        return bool(self.batches) or len(self.opened) > 1
+
+    def getNextEventBatch(self):
+        return FakeStore(self.batches.pop(0)) if self.batches else None
+
+    def getEventResolution(self):
+        return (16, 12)
+
+
+def test_camera_disconnect_is_counted_and_the_loop_goes_on(build, monkeypatch):
+    import types
+    from snncompiler.runtime import CameraSource
+    fake = types.SimpleNamespace(io=types.SimpleNamespace(CameraCapture=FakeCapture))
+    monkeypatch.setitem(__import__("sys").modules, "dv_processing", fake)
+    FakeCapture.opened.clear()
+    source = CameraSource()
+    results, stop = [], threading.Event()
+    timer = threading.Timer(0.4, stop.set)
+    timer.start()
+    report = run_loop(source, Runtime(build, window_ms=30), results.append, stop=stop)
+    timer.cancel()
+    assert report.source == {"disconnects": 1, "reconnect_failures": 0}
+    assert len(FakeCapture.opened) == 2
+    assert [r.n_events for r in results[:2]] == [90, 90]  # both cameras' events, in windows
+
+
+def test_camera_without_dv_processing_is_a_clear_error(build, recording, capsys):
+    try:
+        import dv_processing  # noqa: F401
+        pytest.skip("dv-processing is installed: the missing-extra message cannot show")
+    except ImportError:
+        pass
+    capsys.readouterr()
+    assert main(["run", str(build), "--source", "camera"]) == 2
+    assert "needs dv-processing" in capsys.readouterr().err
+
+
+def test_late_events_are_counted_not_fed(build):
+    runtime = Runtime(build, window_ms=5)
+    events = make_events(np.arange(0, 9000, 100), np.zeros(90), np.zeros(90), np.ones(90))
+    assert len(runtime.feed(events, width=8, height=8)) == 1  # 0-5 ms closed at t = 8.9 ms
+    runtime.feed(events[:20], width=8, height=8, clock_us=8900)  # t < 2 ms: step long closed
+    assert runtime.assembler.late_events == 20
+
+
+@pytest.mark.parametrize("name", ["davis346_cars_dvs_msgs.bag", "prophesee_evt3_event_camera_msgs.bag"])
+def test_run_replays_ros_bags_like_simulate(build, shared_data, capsys, name):
+    expected = simulate_cli(capsys, build, shared_data / name, "--window-ms", "100")
+    status, lines = run_cli(capsys, build, "--source", shared_data / name, "--window-ms", 100,
+                            "--speed", 0)
+    assert status == 0 and len(lines) - 1 == len(expected["output_counts"]) >= 20
+    assert [w["counts"] for w in lines[:-1]] == expected["output_counts"]
