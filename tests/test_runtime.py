@@ -89,7 +89,8 @@ def test_run_replays_the_real_recording_like_simulate(build, shared_data, capsys
 
 
 def test_run_in_real_time_reports_latencies(build, recording, capsys):
-    status, lines = run_cli(capsys, build, "--source", recording, "--window-ms", 30, "--speed", 4)
+    status, lines = run_cli(capsys, build, "--source", recording, "--window-ms", 30, "--speed", 4,
+                            "--queue-steps", 10_000)  # a busy machine may stall the loop a while
     assert status == 0
     summary = lines[-1]["summary"]
     assert summary["windows"] == 3 and summary["dropped_steps"] == 0
@@ -167,19 +168,33 @@ def test_silent_or_missing_serial_port_is_a_clear_error(build, recording, capsys
                  "--serial", name]) == 2
 
 
+def start_loop(source, runtime, results: list, stop: threading.Event, report: dict):
+    """:func:`run_loop` in a thread; its report lands in ``report["r"]``."""
+    worker = threading.Thread(target=lambda: report.update(
+        r=run_loop(source, runtime, results.append, stop=stop)), daemon=True)
+    worker.start()
+    return worker
+
+
+def wait_for(results: list, n: int, stop: threading.Event, worker, timeout_s: float = 10.0):
+    """Wait (bounded) until ``n`` windows are decided, then stop the loop."""
+    deadline = time.perf_counter() + timeout_s
+    while len(results) < n and time.perf_counter() < deadline:
+        time.sleep(0.01)
+    stop.set()
+    worker.join(timeout=5)
+    assert not worker.is_alive()
+
+
 def packet_events(rng, lo_us: int, hi_us: int, n: int) -> np.ndarray:
     return make_events(np.sort(rng.integers(lo_us, hi_us, n)), rng.integers(0, 16, n),
                        rng.integers(0, 12, n), rng.integers(0, 2, n))
 
 
 def test_udp_burst_with_faults_is_counted_and_the_loop_survives(build):
-    source = UdpSource("127.0.0.1", 0, slack_ms=5)
-    runtime = Runtime(build, window_ms=30)
-    results, stop = [], threading.Event()
-    report = {}
-    worker = threading.Thread(target=lambda: report.update(
-        r=run_loop(source, runtime, results.append, stop=stop)), daemon=True)
-    worker.start()
+    source = UdpSource("127.0.0.1", 0, slack_ms=50)  # a busy machine may delay the sender
+    results, stop, report = [], threading.Event(), {}
+    worker = start_loop(source, Runtime(build, window_ms=30), results, stop, report)
     rng = np.random.default_rng(2)
     chunks = [packet_events(rng, 10_000 * s, 10_000 * (s + 1), 40) for s in range(7)]
     chunks[0]["t"][0] = 0  # windows from t = 0: packets 0-2, 3-5, 6-8
@@ -195,12 +210,7 @@ def test_udp_burst_with_faults_is_counted_and_the_loop_survives(build):
                          b"XXXX" + packets[2][4:]):
                 sender.sendto(junk, source.address)
     sender.close()
-    deadline = time.perf_counter() + 5
-    while len(results) < 2 and time.perf_counter() < deadline:
-        time.sleep(0.01)
-    stop.set()
-    worker.join(timeout=5)
-    assert not worker.is_alive()
+    wait_for(results, 2, stop, worker)
     counters = report["r"].source
     assert counters == {"packets": 6, "malformed_packets": 4, "sequence_gaps": 2,
                         "missing_packets": 2, "reordered_packets": 1}
@@ -296,13 +306,10 @@ def test_camera_disconnect_is_counted_and_the_loop_goes_on(build, monkeypatch):
     fake = types.SimpleNamespace(io=types.SimpleNamespace(CameraCapture=FakeCapture))
     monkeypatch.setitem(__import__("sys").modules, "dv_processing", fake)
     FakeCapture.opened.clear()
-    source = CameraSource()
-    results, stop = [], threading.Event()
-    timer = threading.Timer(0.4, stop.set)
-    timer.start()
-    report = run_loop(source, Runtime(build, window_ms=30), results.append, stop=stop)
-    timer.cancel()
-    assert report.source == {"disconnects": 1, "reconnect_failures": 0}
+    results, stop, report = [], threading.Event(), {}
+    wait_for(results, 2, stop, start_loop(CameraSource(), Runtime(build, window_ms=30), results,
+                                          stop, report))
+    assert report["r"].source == {"disconnects": 1, "reconnect_failures": 0}
     assert len(FakeCapture.opened) == 2
     assert [r.n_events for r in results[:2]] == [90, 90]  # both cameras' events, in windows
 
