@@ -23,6 +23,7 @@ import numpy as np
 from snncompiler.artifact import failure_report_dir, write_build, write_failure_report
 from snncompiler.artifact.placement import placement_doc
 from snncompiler.errors import ConfigError, ResourceLimitError
+from snncompiler.frontends.checkpoint import load_declared
 from snncompiler.frontends.model_files import LoadedModel, load_model
 from snncompiler.passes.checks import check_partitioning, check_tables
 from snncompiler.passes.partition import Partitioning, partition
@@ -76,6 +77,13 @@ def _place_or_report(partitioning: Partitioning, target: Target, output: Path | 
         raise ResourceLimitError(exc.summary, [*exc.problems, f"placement report written to {report}"]) from None
 
 
+def load_network(recipe: Recipe) -> LoadedModel:
+    """The recipe's network: its model file, or its declared ``network`` with its weights."""
+    if recipe.network is not None:
+        return load_declared(recipe.network, recipe.weights_path, "the recipe's network: section")
+    return load_model(recipe.model_path, weights=recipe.weights_path)
+
+
 def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
                    progress: Callable[[str], None] = lambda message: None) -> CompileOutcome:
     """Run the stages of :data:`STAGES` on ``recipe`` up to and including ``until``."""
@@ -84,7 +92,7 @@ def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
                                                        "or stop earlier with --until"])
     seconds: dict[str, float] = {}
     target = load_target(recipe.target)
-    loaded = _timed("load", progress, seconds, lambda: load_model(recipe.model_path, weights=recipe.weights_path))
+    loaded = _timed("load", progress, seconds, load_network, recipe)
     options = QuantizeOptions(weight_exponent=recipe.quantization.weight_exponent)
     quantized = _timed("quantize", progress, seconds, quantize, loaded.graph, target, options)
     outcome = CompileOutcome(recipe=recipe, target=target, loaded=loaded, quantized=quantized,

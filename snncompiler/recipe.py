@@ -3,7 +3,8 @@
 A recipe (``models/dodgenet.yaml`` is the shipped example)::
 
     model: dodgenet.py            # model file; paths are relative to the recipe file
-    weights: dodgenet.pt          # optional trained weights (a torch state dict)
+    weights: dodgenet.pt          # optional trained weights (a state_dict or checkpoint)
+    # network: {...}              # instead of model: the network declared as data
     target: kapoho-bay            # a target name, or a path to a board YAML
     output: ../build/dodgenet     # the build directory
     time:
@@ -17,6 +18,11 @@ A recipe (``models/dodgenet.yaml`` is the shipped example)::
       granularity: [0, 1, 2, 3]   # how many times a layer's tiles may be halved to fill gaps
       tolerance: 0.02             # a finer tiling is kept within this score of the layer's best
 
+The network comes from ``model`` (a file, as ``snnc compile FILE`` takes it) or, with no Python
+and no model file, from ``network``: an :class:`~snncompiler.architecture.Architecture` (layer
+list, input shape) declared in the recipe, whose weights are ``weights``. A model given on the
+command line replaces the recipe's network.
+
 Validation is as strict as the targets': an unknown key, a missing key or a wrong type is a
 :class:`~snncompiler.errors.ConfigError` naming the file and the dotted key. Flags override the
 recipe (:func:`resolve_recipe`); their paths are relative to the working directory. The
@@ -29,8 +35,9 @@ import os
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
+from snncompiler.architecture import Architecture
 from snncompiler.errors import ConfigError
 from snncompiler.passes.partition import PartitionOptions as StagePartitionOptions
 from snncompiler.schema import read_yaml_mapping, validate_model
@@ -82,9 +89,11 @@ class PartitionOptions(_Strict):
 
 
 class Recipe(_Strict):
-    """A resolved compile recipe (paths already joined to the recipe's folder)."""
+    """A resolved compile recipe (paths already joined to the recipe's folder); the network
+    is ``model`` or ``network``, exactly one of them."""
 
-    model: str
+    network: Architecture | None = None
+    model: str | None = Field(default=None, validate_default=True)
     weights: str | None = None
     target: str
     output: str | None = None
@@ -92,9 +101,17 @@ class Recipe(_Strict):
     quantization: QuantizeOptions = QuantizeOptions()
     partition: PartitionOptions = PartitionOptions()
 
+    @field_validator("model")
+    @classmethod
+    def _one_network(cls, model: str | None, info: ValidationInfo) -> str | None:
+        if "network" in info.data and (model is None) == (info.data["network"] is None):
+            raise ValueError("give the network as a model file (model:, or the MODEL argument) or "
+                             "declared as data (network:), " + ("not both" if model else "one of them"))
+        return model
+
     @property
-    def model_path(self) -> Path:
-        return Path(self.model)
+    def model_path(self) -> Path | None:
+        return None if self.model is None else Path(self.model)
 
     @property
     def weights_path(self) -> Path | None:
@@ -168,6 +185,8 @@ def resolve_recipe(config_path: str | Path | None, overrides: dict[str, Any]) ->
         data = _join_paths(read_yaml_mapping(path, ConfigError, "recipe"), path.parent)
         source = f"recipe {path}"
     given = {key: value for key, value in overrides.items() if value is not None}
+    if "model" in given:
+        data.pop("network", None)  # the model on the command line replaces a declared network
     for dotted_key, value in sorted(given.items()):
         _apply_override(data, dotted_key, value)
     try:

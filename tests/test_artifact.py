@@ -86,8 +86,9 @@ def test_manifest_records_versions_inputs_target_files_and_recipe(build):
     assert {k: v["sha256"] for k, v in manifest["target"]["files"].items()} == {
         "kapoho-bay.yaml": sha(REPO / "targets" / "kapoho-bay.yaml"),
         "loihi1.yaml": sha(REPO / "targets" / "loihi1.yaml")}
-    [(model, entry)] = manifest["inputs"].items()
-    assert Path(model).name == "dodgenet.py" and entry["sha256"] == sha(model)
+    [(weights, entry)] = manifest["inputs"].items()   # the recipe declares the network itself
+    assert Path(weights).name == "dodgenet.pt" and entry["sha256"] == sha(weights)
+    assert manifest["recipe"]["model"] is None and manifest["recipe"]["network"]["input_shape"] == [2, 128, 128]
     assert manifest["recipe"]["partition"] == {"headroom": [1.0, 0.9, 0.8], "granularity": [0, 1, 2, 3],
                                                "tolerance": 0.02}
     on_disk = {p.relative_to(build).as_posix(): p for p in build.rglob("*") if p.is_file()}

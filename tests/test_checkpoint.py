@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 from torch import nn
 
 import snncompiler.nn as snn
@@ -22,6 +23,7 @@ from snncompiler.frontends import load_model, trace
 from snncompiler.frontends.checkpoint import checkpoint_data, write_checkpoint
 from snncompiler.frontends.model_files import load_state_dict
 from snncompiler.frontends.sequential import build_module, describe_module
+from snncompiler.recipe import resolve_recipe
 
 INPUT_SHAPE = (2, 8, 8)
 
@@ -201,17 +203,49 @@ def test_shipped_models_compile_alone_as_their_definition_does(tmp_path, capsys,
     assert main(["compile", str(shipped), "--target", "kapoho-bay", "-o", str(alone)]) == 0
     assert main(["compile", str(ROOT / "models" / "dodgenet.py"), "--weights", str(shipped),
                  "--target", "kapoho-bay", "-o", str(defined)]) == 0
-    files_alone, files_defined = _build_files(alone), _build_files(defined)
-    assert files_alone.keys() == files_defined.keys()
-    assert [name for name in files_alone if files_alone[name] != files_defined[name]] == ["manifest.json"]
-    # The manifests differ only in naming the files given: the checkpoint vs definition + weights.
-    manifest_alone = json.loads(files_alone["manifest.json"])
-    manifest_defined = json.loads(files_defined["manifest.json"])
-    assert manifest_alone["files"] == manifest_defined["files"]
+    manifest_alone, manifest_defined = _assert_same_build(alone, defined)
     assert set(manifest_defined["inputs"]) == {str(ROOT / "models" / "dodgenet.py"), str(shipped)}
     assert list(manifest_alone["inputs"]) == [str(shipped)]
-    assert manifest_alone["recipe"] | {"model": None, "weights": None} == \
-        manifest_defined["recipe"] | {"model": None, "weights": None}
+
+
+def test_the_recipe_declares_the_network_of_the_python_definition(dodgenet):
+    declared = resolve_recipe(ROOT / "models" / "dodgenet.yaml", {}).network
+    assert declared == describe_module(dodgenet.build(), dodgenet.INPUT_SHAPE)
+
+
+@pytest.mark.slow
+def test_a_declared_network_compiles_without_python(tmp_path, capsys):
+    recipe = ROOT / "models" / "dodgenet.yaml"
+    declared, defined = tmp_path / "declared", tmp_path / "defined"
+    assert main(["compile", "--config", str(recipe), "-o", str(declared)]) == 0
+    assert "model network declared in the recipe's network: section" in capsys.readouterr().out
+    assert main(["compile", "--config", str(recipe), str(ROOT / "models" / "dodgenet.py"), "-o", str(defined)]) == 0
+    manifest_declared, _ = _assert_same_build(declared, defined)
+    assert [Path(p).name for p in manifest_declared["inputs"]] == ["dodgenet.pt"]
+
+
+def test_a_declared_network_refuses_weights_that_do_not_fit(packed, tmp_path, capsys):
+    net, path = packed
+    recipe = tmp_path / "r.yaml"
+    network = describe_module(net, INPUT_SHAPE).to_data()
+    network["layers"][2]["in_channels"] = 3
+    recipe.write_text(yaml.safe_dump({"network": network, "weights": str(path), "target": "kapoho-bay"}))
+    assert main(["compile", "--config", str(recipe), "--until", "quantize"]) == 2
+    err = capsys.readouterr().err
+    assert f"the weights in {path} do not match the network declared in the recipe" in err
+    assert "'conv1.weight': checkpoint shape (4, 2, 3, 3), model shape (4, 3, 3, 3)" in err
+
+
+def _assert_same_build(a: Path, b: Path) -> tuple[dict, dict]:
+    """Every file byte-identical but the manifests, which differ only in the model files named."""
+    files_a, files_b = _build_files(a), _build_files(b)
+    assert files_a.keys() == files_b.keys()
+    assert [name for name in files_a if files_a[name] != files_b[name]] == ["manifest.json"]
+    manifest_a, manifest_b = json.loads(files_a["manifest.json"]), json.loads(files_b["manifest.json"])
+    assert manifest_a["files"] == manifest_b["files"]
+    named = {"model": None, "weights": None, "network": None}
+    assert manifest_a["recipe"] | named == manifest_b["recipe"] | named
+    return manifest_a, manifest_b
 
 
 @pytest.mark.slow

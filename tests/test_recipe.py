@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -22,8 +23,8 @@ def _write(tmp_path: Path, text: str) -> Path:
 
 def test_shipped_dodgenet_recipe_resolves_to_existing_files():
     recipe = resolve_recipe(REPO / "models" / "dodgenet.yaml", {})
-    assert recipe.model_path.resolve() == (REPO / "models" / "dodgenet.py").resolve()
-    assert recipe.model_path.is_file()
+    assert recipe.model is None and len(recipe.network.layers) == 15   # declared as data
+    assert recipe.weights_path.resolve() == (REPO / "models" / "dodgenet.pt").resolve()
     assert load_target(recipe.target).name == "kapoho-bay"
     assert recipe.output_path.resolve() == (REPO / "build" / "dodgenet-kapoho-bay").resolve()
     assert recipe.time.drain_steps_for(7) == 7
@@ -107,3 +108,22 @@ def test_targets_still_report_their_own_problems(tmp_path):
     with pytest.raises(TargetError, match=r"board\.yaml[\s\S]*extra: unknown key \(check its "
                                           r"spelling against targets/loihi1\.yaml\)"):
         load_target(bad)
+
+
+def test_a_model_on_the_command_line_replaces_the_declared_network():
+    recipe = resolve_recipe(REPO / "models" / "dodgenet.yaml", {"model": "other.pt"})
+    assert recipe.model == "other.pt" and recipe.network is None
+
+
+@pytest.mark.parametrize("text, says", [
+    ("target: kapoho-bay\n", "model: Value error, give the network as a model file"),
+    ("model: m.pt\ntarget: kapoho-bay\nnetwork:\n  version: 1\n  input_shape: [4]\n  time: null\n"
+     "  layers: [{name: a, type: flatten}]\n", "not both"),
+    ("target: kapoho-bay\nnetwork:\n  version: 1\n  input_shape: [4]\n  time: null\n"
+     "  layers: [{name: a, type: flatten}, {name: a, type: flatten}]\n", "two layers are named 'a'"),
+    ("target: kapoho-bay\nnetwork:\n  version: 1\n  input_shape: [4]\n  time: null\n"
+     "  layers: [{name: a, type: dense, units: 3}]\n", "network.layers.0: Input tag 'dense'"),
+])
+def test_the_network_is_one_model_file_or_one_valid_declaration(tmp_path, text, says):
+    with pytest.raises(ConfigError, match=re.escape(says)):
+        resolve_recipe(_write(tmp_path, text), {})

@@ -96,7 +96,7 @@ def target_files(name_or_path: str | Path) -> dict[str, FileEntry]:
 
 def input_files(recipe: Recipe) -> dict[str, FileEntry]:
     """sha256 and size of the model files a recipe names, by the path it gives."""
-    paths = [recipe.model] + ([recipe.weights] if recipe.weights is not None else [])
+    paths = [path for path in (recipe.model, recipe.weights) if path is not None]
     missing = [path for path in paths if not Path(path).is_file()]
     if missing:
         raise ConfigError("the recipe names model files that do not exist",
