@@ -86,13 +86,19 @@ def load_network(recipe: Recipe) -> LoadedModel:
 
 def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
                    progress: Callable[[str], None] = lambda message: None) -> CompileOutcome:
-    """Run the stages of :data:`STAGES` on ``recipe`` up to and including ``until``."""
+    """Run the stages of :data:`STAGES` on ``recipe`` up to and including ``until``.
+
+    The outcome's (and the manifest's) recipe has ``time.steps`` resolved: when the recipe
+    leaves it open, the window the model records (a self-describing checkpoint), else 30.
+    """
     if until == "emit" and recipe.output is None:
         raise ConfigError("no build directory given", ["pass -o DIR, set `output:` in the recipe, "
                                                        "or stop earlier with --until"])
     seconds: dict[str, float] = {}
     target = load_target(recipe.target)
     loaded = _timed("load", progress, seconds, load_network, recipe)
+    window = None if loaded.architecture is None else loaded.architecture.time
+    recipe = recipe.model_copy(update={"time": recipe.time.with_model_window(window)})
     options = QuantizeOptions(weight_exponent=recipe.quantization.weight_exponent)
     quantized = _timed("quantize", progress, seconds, quantize, loaded.graph, target, options)
     outcome = CompileOutcome(recipe=recipe, target=target, loaded=loaded, quantized=quantized,

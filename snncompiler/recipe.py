@@ -8,7 +8,8 @@ A recipe (``models/dodgenet.yaml`` is the shipped example)::
     target: kapoho-bay            # a target name, or a path to a board YAML
     output: ../build/dodgenet     # the build directory
     time:
-      steps: 30                   # input steps T of one run (the paper's window W ms)
+      steps: 30                   # input steps T of one run (the paper's window W ms); null:
+                                  # the window the model records (snnc train), else 30
       drain_steps: null           # steps after the input; null = the number of layers
       step_us: 1000               # event time per step: one step per millisecond
     quantization:
@@ -37,13 +38,15 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-from snncompiler.architecture import Architecture
+from snncompiler.architecture import Architecture, TimeSpec
 from snncompiler.errors import ConfigError
 from snncompiler.passes.partition import PartitionOptions as StagePartitionOptions
 from snncompiler.schema import read_yaml_mapping, validate_model
 
 _STAGE_PARTITION = StagePartitionOptions()
 
+#: Input steps of a run when neither the recipe nor the model says (the paper's W = 30 ms).
+DEFAULT_STEPS = 30
 #: Keys whose values are file paths, resolved against the recipe file's folder.
 PATH_KEYS = ("model", "weights", "output")
 
@@ -53,11 +56,23 @@ class _Strict(BaseModel):
 
 
 class TimeOptions(_Strict):
-    """The run a build is meant for: ``steps`` input steps, then ``drain_steps`` more."""
+    """The run a build is meant for: ``steps`` input steps, then ``drain_steps`` more.
 
-    steps: int = Field(default=30, gt=0)
+    ``steps`` None (not given) is resolved when the model is loaded
+    (:meth:`with_model_window`): the window a self-describing model records, else
+    :data:`DEFAULT_STEPS`.
+    """
+
+    steps: int | None = Field(default=None, gt=0)
     drain_steps: int | None = Field(default=None, ge=0)
     step_us: int = Field(default=1000, gt=0)
+
+    def with_model_window(self, window: TimeSpec | None) -> TimeOptions:
+        """These options with ``steps`` resolved: as given, else the model's ``window``,
+        else :data:`DEFAULT_STEPS`."""
+        if self.steps is not None:
+            return self
+        return self.model_copy(update={"steps": DEFAULT_STEPS if window is None else window.steps})
 
     def drain_steps_for(self, n_layers: int) -> int:
         """Drain steps of a run: as given, or one per layer (each hop costs a step)."""

@@ -155,6 +155,14 @@ def test_compile_names_what_it_found(packed, tmp_path, capsys):
     assert f"snnc pack models/dodgenet.py --weights {bare}" in err
 
 
+def test_compile_without_output_writes_build_model_target(packed, tmp_path, monkeypatch, capsys):
+    _, path = packed
+    monkeypatch.chdir(tmp_path)
+    assert main(["compile", str(path), "--target", "wolf-mountain"]) == 0
+    assert "build written to build/m-wolf-mountain" in capsys.readouterr().out
+    assert (tmp_path / "build" / "m-wolf-mountain" / "manifest.json").is_file()
+
+
 def test_pack_makes_a_checkpoint_of_a_definition(tmp_path, capsys):
     definition = tmp_path / "net.py"
     definition.write_text("import snncompiler.nn as snn\nfrom torch import nn\nINPUT_SHAPE = (4,)\n"
@@ -202,8 +210,9 @@ def test_shipped_models_compile_alone_as_their_definition_does(tmp_path, capsys,
     alone, defined = tmp_path / "alone", tmp_path / "defined"
     assert main(["compile", str(shipped), "--target", "kapoho-bay", "-o", str(alone)]) == 0
     assert main(["compile", str(ROOT / "models" / "dodgenet.py"), "--weights", str(shipped),
-                 "--target", "kapoho-bay", "-o", str(defined)]) == 0
+                 "--target", "kapoho-bay", "-o", str(defined), "--steps", str(steps)]) == 0
     manifest_alone, manifest_defined = _assert_same_build(alone, defined)
+    assert manifest_alone["recipe"]["time"]["steps"] == steps   # the window the checkpoint records
     assert set(manifest_defined["inputs"]) == {str(ROOT / "models" / "dodgenet.py"), str(shipped)}
     assert list(manifest_alone["inputs"]) == [str(shipped)]
 
@@ -259,5 +268,6 @@ def test_train_compile_verify_on_a_tiny_data_set(tmp_path, capsys):
     assert main(["verify", str(build), "--model", str(model), "--samples", "2", "--format", "json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["ok"] and report["divergence"] is None
+    assert report["steps"] == 100 + 7   # the trained window (recorded in m.pt), then one drain step per layer
     chip_equivalent = report["reference_vs_chip_equivalent"]
     assert all(layer["identical"] for layer in chip_equivalent["layers"].values())

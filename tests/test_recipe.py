@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from snncompiler.errors import ConfigError, TargetError
-from snncompiler.recipe import resolve_recipe
+from snncompiler.architecture import TimeSpec
+from snncompiler.recipe import TimeOptions, resolve_recipe
 from snncompiler.target import load_target
 
 REPO = Path(__file__).resolve().parents[1]
@@ -82,7 +83,8 @@ def test_flags_override_the_recipe(tmp_path):
 
 def test_flags_alone_make_a_recipe_and_missing_keys_are_named():
     recipe = resolve_recipe(None, {"model": "m.pt", "target": "kapoho-bay", "output": "b"})
-    assert recipe.to_manifest()["time"] == {"steps": 30, "drain_steps": None, "step_us": 1000}
+    # steps left open: resolved from the model when it is loaded
+    assert recipe.to_manifest()["time"] == {"steps": None, "drain_steps": None, "step_us": 1000}
     assert resolve_recipe(None, {"model": "m.pt", "target": "kapoho-bay"}).output is None
     with pytest.raises(ConfigError, match=r"target: missing key \(set it in the recipe or with its flag\)"):
         resolve_recipe(None, {"model": "m.pt"})
@@ -127,3 +129,9 @@ def test_a_model_on_the_command_line_replaces_the_declared_network():
 def test_the_network_is_one_model_file_or_one_valid_declaration(tmp_path, text, says):
     with pytest.raises(ConfigError, match=re.escape(says)):
         resolve_recipe(_write(tmp_path, text), {})
+
+
+def test_open_steps_take_the_model_window_else_30():
+    assert TimeOptions().with_model_window(None).steps == 30
+    assert TimeOptions().with_model_window(TimeSpec(steps=100, step_us=1000)).steps == 100
+    assert TimeOptions(steps=50).with_model_window(TimeSpec(steps=100, step_us=1000)).steps == 50

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from snncompiler.commands import add_format_option, print_json
 from snncompiler.pipeline import STAGES, compile_recipe
-from snncompiler.recipe import resolve_recipe
+from snncompiler.recipe import Recipe, resolve_recipe
 from snncompiler.report.quantization import format_quantization_report, quantization_rows
 
 
@@ -18,7 +19,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--config", help="YAML recipe; flags given here override it")
     parser.add_argument("--weights", help="state_dict checkpoint for a .py model definition")
     parser.add_argument("--target", help="target name (see `snnc targets`) or board YAML path")
-    parser.add_argument("-o", "--output", help="build directory to write")
+    parser.add_argument("-o", "--output", help="build directory to write (default: the recipe's "
+                                               "output, else build/<model>-<target>)")
     parser.add_argument("--steps", type=int, help="input time steps of one run")
     parser.add_argument("--weight-exponent", type=int, help="wgtExp of every layer (default 0)")
     parser.add_argument("--until", choices=STAGES, default=STAGES[-1],
@@ -48,8 +50,16 @@ def _summary(outcome) -> dict:
     return data
 
 
+def default_output(recipe: Recipe) -> Path:
+    """``build/<model stem>-<target name>`` (``network`` for a network declared in the recipe)."""
+    model = "network" if recipe.model is None else Path(recipe.model).stem
+    return Path("build") / f"{model}-{Path(recipe.target).stem}"
+
+
 def run(args: argparse.Namespace) -> int:
     recipe = resolve_recipe(args.config, _overrides(args))
+    if recipe.output is None and args.until == STAGES[-1]:
+        recipe = recipe.model_copy(update={"output": str(default_output(recipe))})
     outcome = compile_recipe(recipe, until=args.until, progress=lambda m: print(m, file=sys.stderr))
     if args.until == "quantize":
         report = outcome.quantized.report
