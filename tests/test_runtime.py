@@ -325,6 +325,13 @@ def test_camera_without_dv_processing_is_a_clear_error(build, recording, capsys)
     assert "needs dv-processing" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("spec", ["udp://127.0.0.1:99999", "udp://127.0.0.1:x", "udp://256.1.1.1:5005"])
+def test_a_bad_udp_address_is_a_clear_error(build, capsys, spec):
+    capsys.readouterr()
+    assert main(["run", str(build), "--source", spec]) == 2
+    assert spec in capsys.readouterr().err
+
+
 def test_late_events_are_counted_not_fed(build):
     runtime = Runtime(build, window_ms=5)
     events = make_events(np.arange(0, 9000, 100), np.zeros(90), np.zeros(90), np.ones(90))

@@ -101,9 +101,13 @@ class StepAssembler:
             return
         last = int(events["t"].max())
         self.last_event_us = last if self.last_event_us is None else max(self.last_event_us, last)
-        order = np.argsort(index, kind="stable")
-        steps, starts = np.unique(index[order], return_index=True)
-        for k, part in zip(steps.tolist(), np.split(events[order], starts[1:])):
+        if index[0] == index[-1] and (index == index[0]).all():  # one step: most batches
+            parts = [(int(index[0]), events)]
+        else:
+            order = np.argsort(index, kind="stable")
+            steps, starts = np.unique(index[order], return_index=True)
+            parts = zip(steps.tolist(), np.split(events[order], starts[1:]))
+        for k, part in parts:
             step = self._open.setdefault(k, _OpenStep())
             step.parts.append(part)
             step.last_event_s = arrival_s

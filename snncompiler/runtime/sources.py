@@ -94,7 +94,7 @@ class UdpSource:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((host, port))
-        except OSError as exc:
+        except (OSError, OverflowError) as exc:
             self.sock.close()
             raise SourceError(f"cannot listen for event packets on udp://{host}:{port} ({exc})",
                               ["choose a free port, e.g. udp://127.0.0.1:0 picks one"]) from None
@@ -194,8 +194,8 @@ def open_source(spec: str, speed: float = 1.0, tick_us: int = 1000):
     """``udp://HOST:PORT``, ``camera`` or ``camera:NAME``, or a recording's path."""
     if spec.startswith("udp://"):
         host, _, port = spec[len("udp://"):].rpartition(":")
-        if not port.isdigit():
-            raise SourceError(f"--source {spec}: expected udp://HOST:PORT")
+        if not port.isdigit() or int(port) > 65_535:
+            raise SourceError(f"--source {spec}: expected udp://HOST:PORT with a port in 0..65535")
         return UdpSource(host or "127.0.0.1", int(port))
     if spec == "camera" or spec.startswith("camera:"):
         return CameraSource(spec.partition(":")[2])
