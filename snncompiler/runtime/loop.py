@@ -11,6 +11,7 @@ network (:mod:`snncompiler.runtime.windows`) and hands each window's result to
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -26,6 +27,9 @@ from snncompiler.runtime.queue import END, StepQueue
 from snncompiler.runtime.windows import WindowResult, WindowRunner
 from snncompiler.sim.reference import load_program
 from snncompiler.sim.session import ReferenceSession
+
+#: The thread switch interval while a loop runs (:func:`run_loop`).
+SWITCH_INTERVAL_S = 0.0005
 
 
 class Runtime:
@@ -130,9 +134,23 @@ def run_loop(source, runtime: Runtime, on_window: Callable[[WindowResult], None]
     """Run ``source`` through ``runtime`` until the source ends or ``stop`` is set.
 
     ``max_steps`` bounds the queue (module docstring of :mod:`snncompiler.runtime.queue`
-    for ``policy``). Returns the :class:`LoopReport`.
+    for ``policy``). Returns the :class:`LoopReport`. While it runs, the interpreter's
+    thread switch interval is at most :data:`SWITCH_INTERVAL_S` (restored after): the
+    network's thread holds the GIL while it steps, and the source thread must not wait the
+    default 5 ms for it to close a window.
     """
-    stop = stop or threading.Event()
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(min(switch, SWITCH_INTERVAL_S))
+    try:
+        return _run_threads(source, runtime, on_window, stop or threading.Event(), max_steps,
+                            policy)
+    finally:
+        sys.setswitchinterval(switch)
+
+
+def _run_threads(source, runtime: Runtime, on_window, stop: threading.Event, max_steps: int,
+                 policy: str) -> LoopReport:
+    """The source thread fills the queue; this thread steps the network and reports."""
     queue, failure = StepQueue(max_steps, policy), []
     thread = threading.Thread(target=_produce, args=(source, runtime, queue, stop, failure),
                               name="snnc-source", daemon=True)

@@ -48,24 +48,40 @@ class RecordingSource:
         self.counters: dict[str, int] = {"events": len(self.stream)}
 
     def batches(self, stop: threading.Event) -> Iterator[EventBatch]:
-        t = self.stream.events["t"]
+        t = np.ascontiguousarray(self.stream.events["t"])  # a field view: searchsorted would copy it
         if not len(t):
             return
-        t0, start = int(t[0]), time.perf_counter()
-        wall = (lambda t_us: start + (t_us - t0) / (1e6 * self.speed)) if self.speed else None
-        lo = 0
-        for clock in range(t0 + self.tick_us, int(t[-1]) + 1 + self.tick_us, self.tick_us):
-            if stop.is_set():
-                return
-            clock = min(clock, int(t[-1]) + 1)
+        t0, end, start = int(t[0]), int(t[-1]) + 1, time.perf_counter()
+        lo, clock = 0, t0
+        while clock < end and not stop.is_set():
+            clock = min(self._next_clock(clock, t0, start), end)
             hi = int(np.searchsorted(t, clock))
-            if wall is not None:
-                time.sleep(max(0.0, wall(clock) - time.perf_counter()))
             now = time.perf_counter()
-            arrival = wall(int(t[hi - 1])) if wall and hi > lo else now
+            last = int(t[hi - 1]) if hi > lo else None
             yield EventBatch(self.stream.events[lo:hi], self.stream.width, self.stream.height,
-                             arrival, clock, wall(clock) if wall else now)
+                             self._wall(last, t0, start, now), clock,
+                             self._wall(clock, t0, start, now))
             lo = hi
+
+    def _wall(self, t_us: int | None, t0: int, start: float, now: float) -> float:
+        """When event time ``t_us`` is due on the wall clock (``now`` for None, or when
+        replaying as fast as possible)."""
+        if t_us is None or not self.speed:
+            return now
+        return start + (t_us - t0) / (1e6 * self.speed)
+
+    def _next_clock(self, clock: int, t0: int, start: float) -> int:
+        """The next tick after ``clock``; at pace, waited for, or every tick already due when
+        the replay is late (one batch then catches up, instead of one per tick)."""
+        tick = clock - (clock - t0) % self.tick_us + self.tick_us
+        if not self.speed:
+            return tick
+        delay = self._wall(tick, t0, start, 0.0) - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+            return tick
+        due = int((time.perf_counter() - start) * 1e6 * self.speed)
+        return max(tick, t0 + due - due % self.tick_us)
 
 
 class _TiedClock:
