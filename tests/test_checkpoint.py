@@ -19,7 +19,7 @@ from snncompiler import ir
 from snncompiler.architecture import TimeSpec
 from snncompiler.cli import main
 from snncompiler.errors import ModelFormatError
-from snncompiler.frontends import load_model, trace
+from snncompiler.frontends import load_model, save_checkpoint, trace
 from snncompiler.frontends.checkpoint import checkpoint_data, write_checkpoint
 from snncompiler.frontends.model_files import load_state_dict
 from snncompiler.frontends.sequential import build_module, describe_module
@@ -53,9 +53,9 @@ def _graphs_equal(a: ir.Graph, b: ir.Graph) -> None:
 
 @pytest.fixture()
 def packed(tmp_path):
-    net = _network()
-    path = write_checkpoint(tmp_path / "m.pt", describe_module(net, INPUT_SHAPE, TimeSpec(steps=30, step_us=1000)),
-                            net.state_dict())
+    net = _network().train()
+    path = save_checkpoint(tmp_path / "m.pt", net, INPUT_SHAPE, TimeSpec(steps=30, step_us=1000))
+    assert net.training   # describing checks the network in eval mode and puts it back
     return net, path
 
 
@@ -243,6 +243,27 @@ def test_a_declared_network_refuses_weights_that_do_not_fit(packed, tmp_path, ca
     err = capsys.readouterr().err
     assert f"the weights in {path} do not match the network declared in the recipe" in err
     assert "'conv1.weight': checkpoint shape (4, 2, 3, 3), model shape (4, 3, 3, 3)" in err
+
+
+def test_a_declared_network_without_weights_is_seeded(packed, tmp_path, capsys):
+    net, _ = packed
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text(yaml.safe_dump({"network": describe_module(net, INPUT_SHAPE).to_data(),
+                                      "target": "kapoho-bay"}))
+    runs = []
+    for _ in range(2):
+        assert main(["compile", "--config", str(recipe), "--until", "quantize", "--format", "json"]) == 0
+        runs.append(json.loads(capsys.readouterr().out))
+    assert "network declared in the recipe's network: section with random weights seeded 0" in runs[0]["model"]
+    assert runs[0]["layers"] == runs[1]["layers"]
+
+
+def test_write_checkpoint_refuses_weights_that_do_not_fit(tmp_path):
+    net = _network()
+    state = net.state_dict() | {"fc1.weight": torch.zeros(3, 35)}
+    with pytest.raises(ModelFormatError, match=r"'fc1.weight': checkpoint shape \(3, 35\), model shape \(3, 36\)"):
+        write_checkpoint(tmp_path / "m.pt", describe_module(net, INPUT_SHAPE), state)
+    assert not list(tmp_path.iterdir())
 
 
 def _assert_same_build(a: Path, b: Path) -> tuple[dict, dict]:

@@ -29,11 +29,12 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torch import nn
 
-from snncompiler.architecture import ARCHITECTURE_VERSION, Architecture
+from snncompiler.architecture import ARCHITECTURE_VERSION, Architecture, TimeSpec
 from snncompiler.errors import GraphError, ModelFormatError
 from snncompiler.frontends.model_files import LoadedModel, check_keys, load_state_dict, sha256_file
-from snncompiler.frontends.sequential import build_module
+from snncompiler.frontends.sequential import build_module, describe_module
 from snncompiler.frontends.torch_fx import trace
 from snncompiler.schema import validate_model
 
@@ -117,6 +118,25 @@ def write_checkpoint(path: str | Path, architecture: Architecture,
     finally:
         partial.unlink(missing_ok=True)
     return path
+
+
+def save_checkpoint(path: str | Path, module: nn.Module, input_shape: tuple[int, ...],
+                    time: TimeSpec | None = None) -> Path:
+    """Describe ``module`` (:func:`~snncompiler.frontends.sequential.describe_module`) and
+    save it with its weights as a self-describing checkpoint: what ``snnc compile`` reads alone.
+
+    Parameters
+    ----------
+    path
+        The checkpoint to write (``.pt``).
+    module
+        An ``nn.Sequential`` of :mod:`snncompiler.nn` modules.
+    input_shape
+        Per-sample input shape, channels first, e.g. ``(2, 128, 128)``.
+    time
+        The window it was trained for (``TimeSpec(steps=100, step_us=1000)``), or None.
+    """
+    return write_checkpoint(path, describe_module(module, input_shape, time), module.state_dict())
 
 
 def _loaded(architecture: Architecture, state: dict | None, source: str, digests: dict[str, str],

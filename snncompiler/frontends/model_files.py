@@ -43,7 +43,9 @@ from snncompiler.architecture import Architecture
 from snncompiler.errors import ModelFormatError
 from snncompiler.frontends.torch_fx import trace
 
-HOW_TO_SAVE = ("save the weights with torch.save(model.state_dict(), 'model.pt') and pass them "
+HOW_TO_SAVE = ("save a self-describing checkpoint (an nn.Sequential of snncompiler.nn modules): "
+               "snncompiler.frontends.save_checkpoint('model.pt', model, input_shape), or "
+               "save the weights with torch.save(model.state_dict(), 'model.pt') and pass them "
                "with the model definition file (e.g. models/dodgenet.py, defining build()), or save a "
                "self-contained torch.export archive: torch.export.save(torch.export.export(model, "
                "(example_input,)), 'model.pt2')")

@@ -224,8 +224,10 @@ def describe_module(module: nn.Module, input_shape: tuple[int, ...],
                                [str(exc).splitlines()[0]]) from None
     generator = torch.Generator().manual_seed(0)
     x = torch.rand((_CHECK_STEPS, _CHECK_BATCH, *input_shape), generator=generator)
+    was_training = module.training
     with torch.no_grad():
         differs = _first_difference(module.eval(), rebuilt.eval(), x)
+    module.train(was_training)
     if differs is not None:
         raise ModelFormatError("the model computes something its plain-data description does not",
                                [f"layer {differs}: outputs differ (a setting the description cannot "
