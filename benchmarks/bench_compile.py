@@ -16,7 +16,6 @@ Run: ``.venv/bin/python benchmarks/bench_compile.py [--skip-1e6]``
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import time
 from pathlib import Path
 
@@ -42,11 +41,10 @@ def dodgenet() -> tuple[QuantizedGraph, str]:
     try:
         import torch
 
+        from snncompiler.frontends.model_files import import_definition
         from snncompiler.frontends.torch_fx import trace
         from snncompiler.passes.quantize import quantize
-        spec = importlib.util.spec_from_file_location("bench_dodgenet", ROOT / "models" / "dodgenet.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
+        module = import_definition(ROOT / "models" / "dodgenet.py")
         torch.manual_seed(0)
         graph = trace(module.build(), module.INPUT_SHAPE)
         return quantize(graph, load_target("kapoho-bay")).qgraph, "traced + quantize()"

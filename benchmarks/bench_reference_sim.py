@@ -22,19 +22,17 @@ import argparse
 import cProfile
 import os
 import pstats
-import sys
 import time
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))  # for conftest.load_model_definition
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from conftest import load_model_definition  # noqa: E402
 from snncompiler.event_map import input_address  # noqa: E402
+from snncompiler.frontends.model_files import import_definition  # noqa: E402
 from snncompiler.frontends.torch_fx import trace  # noqa: E402
 from snncompiler.passes.partition import partition  # noqa: E402
 from snncompiler.passes.place import place  # noqa: E402
@@ -50,7 +48,7 @@ WEIGHT_GAINS = {2: 2.0, 6: 2.0, 11: 1.5, 13: 8.0}
 
 
 def benchmark_network(target):
-    dodgenet = load_model_definition("dodgenet")
+    dodgenet = import_definition(ROOT / "models" / "dodgenet.py")
     torch.manual_seed(0)
     model = dodgenet.build()
     with torch.no_grad():

@@ -144,8 +144,14 @@ def check_keys(state: dict[str, torch.Tensor], module: nn.Module, summary: str) 
         raise ModelFormatError(summary, problems)
 
 
-def _import_definition(path: Path):
-    """Import a model definition file under a private module name."""
+def import_definition(path: Path):
+    """Import a model definition file (defining ``build()``) under a private module name.
+
+    Raises
+    ------
+    ModelFormatError
+        When the file fails to import or defines no ``build()``.
+    """
     name = f"_snnc_model_{hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:12]}"
     spec = importlib.util.spec_from_file_location(name, path)
     definition = importlib.util.module_from_spec(spec)
@@ -175,7 +181,7 @@ def _definition_input_shape(path: Path, definition, input_shape) -> tuple[int, .
 
 
 def _load_definition(path: Path, weights: Path | None, input_shape) -> LoadedModel:
-    definition = _import_definition(path)
+    definition = import_definition(path)
     with torch.random.fork_rng():
         torch.manual_seed(0)  # a definition without weights builds the same network every time
         module = definition.build()
