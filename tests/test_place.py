@@ -10,7 +10,7 @@ from compile_helpers import random_qgraph, tiny_target
 
 from snncompiler.errors import ResourceLimitError
 from snncompiler.passes.partition import partition
-from snncompiler.passes.place import place
+from snncompiler.passes.place import metis_chips, place
 from snncompiler.passes.tables_build import build_tables
 from snncompiler.synthetic import ConvSpec, build_qgraph
 from snncompiler.target import load_target
@@ -29,13 +29,26 @@ def test_multi_chip_placement(tmp_path, seed):
     slots = set(zip(placement.chip.tolist(), placement.core.tolist()))
     assert len(slots) == parts.n_cores
     assert all(0 <= c < target.n_chips and 0 <= k < target.chip.cores_per_chip for c, k in slots)
-    in_order = np.arange(parts.n_cores) // target.chip.cores_per_chip
+    per_chip = target.chip.cores_per_chip
+    in_order = np.arange(parts.n_cores) // per_chip
     assert placement.inter_chip_routes <= _cut(placement.traffic, in_order)
+    metis = metis_chips(placement.traffic, parts.n_cores, -(-parts.n_cores // per_chip), per_chip, 0)
+    assert np.bincount(metis).max() <= per_chip
+    assert placement.inter_chip_routes <= _cut(placement.traffic, metis)
     tables = build_tables(qgraph, placement, target)
     crossing = sum(int(np.count_nonzero(c.output_axons.chip != c.chip_id)) for c in tables.cores)
     assert crossing == placement.inter_chip_routes
     total = sum(c.output_axons.n_entries for c in tables.cores)
     assert total == int(placement.traffic[:, 2].sum())
+
+
+def test_metis_over_a_chip_moves_the_core_that_loses_least():
+    """Cores 0-3 in a chain, 4-5 a pair; core 3 talks mostly to 4: with 3 cores per chip,
+    whatever METIS splits, the cut must end {0, 1, 2} | {3, 4, 5} (cut 1, the chain's 2-3)."""
+    traffic = np.array([[0, 1, 9], [1, 2, 9], [2, 3, 1], [3, 4, 9], [4, 5, 9]])
+    chip = metis_chips(traffic, 6, 2, 3, 0)
+    assert np.bincount(chip).tolist() == [3, 3]
+    assert _cut(traffic, chip) == 1
 
 
 def test_some_network_spans_chips(tmp_path):

@@ -81,9 +81,15 @@ def _pick_core(fits: np.ndarray, piece: int, neighbours, core_of: np.ndarray) ->
 
 
 def piece_traffic(pieces: list[Piece] | tuple[Piece, ...],
-                  layer_parts: list[LayerPartition] | tuple[LayerPartition, ...]) -> np.ndarray:
-    """Routes between pieces as rows ``(src_piece, dst_piece, routes)``: one route per
-    (source neuron, consumer tile) entry whose source neuron sits on a core."""
+                  layer_parts: list[LayerPartition] | tuple[LayerPartition, ...],
+                  activity: dict[str, np.ndarray] | None = None) -> np.ndarray:
+    r"""Traffic between pieces as rows ``(src_piece, dst_piece, weight)``: one route per
+    (source neuron, consumer tile) entry whose source neuron sits on a core.
+
+    Without ``activity`` a route weighs 1 (``weight`` counts routes); with it, a route of
+    source neuron :math:`i` of layer :math:`l` weighs ``activity[l][i]`` (its spike count:
+    every spike travels every route once), so ``weight`` counts spikes sent.
+    """
     tile_piece = []
     for lp in layer_parts:
         table = np.full(lp.tiling.n_tiles, -1, dtype=np.int64)
@@ -91,7 +97,7 @@ def piece_traffic(pieces: list[Piece] | tuple[Piece, ...],
             table[pieces[p].tile] = p
         tile_piece.append(table)
     index = {lp.name: i for i, lp in enumerate(layer_parts)}
-    rows = []
+    rows, weights = [], []
     for i, lp in enumerate(layer_parts):
         if lp.source not in index:
             continue
@@ -99,7 +105,10 @@ def piece_traffic(pieces: list[Piece] | tuple[Piece, ...],
         src = tile_piece[s][layer_parts[s].tiling.tile_of_neurons()[lp.layout.entry_pre]]
         dst = tile_piece[i][lp.layout.axon_tile[lp.layout.entry_axon]]
         rows.append(np.stack([src, dst], axis=1))
+        weights.append(np.ones(src.size, np.int64) if activity is None
+                       else np.asarray(activity[lp.source], np.int64)[lp.layout.entry_pre])
     if not rows:
         return np.zeros((0, 3), dtype=np.int64)
-    pairs, counts = np.unique(np.concatenate(rows), axis=0, return_counts=True)
-    return np.concatenate([pairs, counts[:, None]], axis=1).astype(np.int64)
+    pairs, inverse = np.unique(np.concatenate(rows), axis=0, return_inverse=True)
+    weight = np.bincount(inverse.ravel(), np.concatenate(weights), pairs.shape[0])
+    return np.concatenate([pairs, weight.astype(np.int64)[:, None]], axis=1).astype(np.int64)

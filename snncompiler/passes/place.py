@@ -3,12 +3,16 @@ r"""The place stage: :class:`~snncompiler.passes.partition.Partitioning` -> :cla
 Virtual cores go to physical ``(chip, core)`` slots. Spikes between chips cost the most, so
 the stage minimises the estimated inter-chip traffic: the traffic graph has one node per
 virtual core and, between two cores, the number of routes (source neuron -> input axon)
-from one to the other; every spike of a source is sent once per route. Cores are first
-laid out in one order, filling chip after chip: layer order (a feed-forward chain then cuts
-only between consecutive layers) the reverse Cuthill-McKee order of the traffic graph, or a
-barycentre order (each core pulled towards the cores it exchanges routes with), whichever
-cuts fewer routes; then each pair of neighbouring chips is improved by Kernighan-Lin
-bisection (networkx), which swaps cores while keeping both chips' core counts.
+from one to the other; every spike of a source is sent once per route. Candidate chip
+assignments: cores laid out in one order, filling chip after chip (layer order: a
+feed-forward chain then cuts only between consecutive layers; the reverse Cuthill-McKee
+order of the traffic graph; a barycentre order, each core pulled towards the cores it
+exchanges routes with), and METIS's k-way partition of the traffic graph into the fewest
+chips that hold the cores (pymetis, seeded; cores over a chip's capacity then move to the
+chip with room they exchange most routes with). The candidate cutting the fewest routes
+wins; then each pair of chips that exchanges routes is improved by Kernighan-Lin bisection
+(networkx), which swaps cores while keeping both chips' core counts. Within a chip, cores
+follow the best fill order's sequence.
 
 A network that needs more cores than the target has raises
 :class:`~snncompiler.errors.ResourceLimitError` naming the binding resource, how far over it
@@ -23,6 +27,7 @@ from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
+import pymetis
 
 from snncompiler.errors import ResourceLimitError
 from snncompiler.passes.partition import RESOURCES, Partitioning, piece_traffic
@@ -72,9 +77,11 @@ class Placement:
         }
 
 
-def traffic_graph(partitioning: Partitioning) -> np.ndarray:
-    """Edges ``(src_core, dst_core, routes)`` between virtual cores (module docstring)."""
-    pieces = piece_traffic(partitioning.pieces, partitioning.layers)
+def traffic_graph(partitioning: Partitioning, activity: dict[str, np.ndarray] | None = None) -> np.ndarray:
+    """Edges ``(src_core, dst_core, routes)`` between virtual cores (module docstring); with
+    ``activity`` (spike counts per source neuron, by layer) the weight counts spikes sent
+    (:func:`~snncompiler.passes.pack.piece_traffic`)."""
+    pieces = piece_traffic(partitioning.pieces, partitioning.layers, activity)
     if pieces.size == 0:
         return np.zeros((0, 3), dtype=np.int64)
     piece_core = partitioning.piece_core()
@@ -182,6 +189,67 @@ def _barycentre_order(n: int, traffic: np.ndarray, start: np.ndarray, rounds: in
     return np.argsort(rank, kind="stable")
 
 
+def _undirected(traffic: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSR ``(ptr, other, routes)`` of the traffic graph without direction or self-loops,
+    the routes of both directions of a pair summed."""
+    a = np.concatenate([traffic[:, 0], traffic[:, 1]])
+    b = np.concatenate([traffic[:, 1], traffic[:, 0]])
+    w = np.concatenate([traffic[:, 2], traffic[:, 2]])
+    keep = a != b
+    pairs, inverse = np.unique(np.stack([a[keep], b[keep]], axis=1).reshape(-1, 2), axis=0,
+                               return_inverse=True)
+    weight = np.bincount(inverse.ravel(), w[keep], pairs.shape[0]).astype(np.int64)
+    ptr = np.concatenate(([0], np.cumsum(np.bincount(pairs[:, 0], minlength=n))))
+    return ptr, pairs[:, 1], weight
+
+
+def metis_chips(traffic: np.ndarray, n: int, n_chips: int, per_chip: int, seed: int) -> np.ndarray:
+    """METIS k-way partition of the cores into ``n_chips`` chips (module docstring), capped
+    at ``per_chip`` cores per chip."""
+    ptr, other, weight = _undirected(traffic, n)
+    if n_chips == 1 or other.size == 0:
+        return np.arange(n, dtype=np.int64) // per_chip
+    # METIS's imbalance tolerance, in thousandths over an even split: what the chips leave.
+    ufactor = int(np.clip(1000 * (per_chip * n_chips / n - 1), 1, 1000))
+    _, parts = pymetis.part_graph(n_chips, pymetis.CSRAdjacency(ptr, other), eweights=weight,
+                                  options=pymetis.Options(ufactor=ufactor, seed=seed))
+    return _cap_chips(np.asarray(parts, np.int64), (ptr, other, weight), n_chips, per_chip)
+
+
+def _cap_chips(chip: np.ndarray, graph: tuple[np.ndarray, np.ndarray, np.ndarray], n_chips: int,
+               per_chip: int) -> np.ndarray:
+    """Move cores off chips holding more than ``per_chip``: each time the core and chip with
+    room that lose the fewest routes (routes to the new chip minus routes to the old)."""
+    ptr, other, weight = graph
+    chip = chip.copy()
+    routes_to = np.zeros((chip.size, n_chips), np.int64)
+    np.add.at(routes_to, (np.repeat(np.arange(chip.size), np.diff(ptr)), chip[other]), weight)
+    counts = np.bincount(chip, minlength=n_chips)
+    while counts.max() > per_chip:
+        full = int(np.argmax(counts))
+        members = np.flatnonzero(chip == full)
+        gain = routes_to[members] - routes_to[members, full][:, None]
+        gain[:, counts >= per_chip] = np.iinfo(np.int64).min
+        v_at, dest = np.unravel_index(int(np.argmax(gain)), gain.shape)
+        v = int(members[v_at])
+        nbrs = slice(ptr[v], ptr[v + 1])
+        np.add.at(routes_to[:, full], other[nbrs], -weight[nbrs])
+        np.add.at(routes_to[:, dest], other[nbrs], weight[nbrs])
+        chip[v] = dest
+        counts[full] -= 1
+        counts[dest] += 1
+    return chip
+
+
+def _exchanging_pairs(traffic: np.ndarray, chip: np.ndarray) -> list[tuple[int, int]]:
+    """Chip pairs ``a < b`` with routes between them, in order."""
+    if traffic.size == 0:
+        return []
+    ends = np.sort(np.stack([chip[traffic[:, 0]], chip[traffic[:, 1]]], axis=1), axis=1)
+    pairs = np.unique(ends[ends[:, 0] != ends[:, 1]], axis=0)
+    return [(int(a), int(b)) for a, b in pairs]
+
+
 def place(partitioning: Partitioning, target: Target, seed: int = 0) -> Placement:
     """Place every virtual core on a ``(chip, core)`` of the target (module docstring)."""
     n, per_chip = partitioning.n_cores, target.chip.cores_per_chip
@@ -192,8 +260,13 @@ def place(partitioning: Partitioning, target: Target, seed: int = 0) -> Placemen
         s[order] = np.arange(n)
         if chip is None or _inter_chip(traffic, s // per_chip) < _inter_chip(traffic, chip):
             slot, chip = s, s // per_chip
-    for a in range(int(chip.max(initial=0))):
-        chip = _refine_pair(traffic, chip, a, a + 1, seed)
+    n_chips = -(-n // per_chip)
+    if n_chips <= target.n_chips:
+        metis = metis_chips(traffic, n, n_chips, per_chip, seed)
+        if _inter_chip(traffic, metis) < _inter_chip(traffic, chip):
+            chip = metis
+    for a, b in _exchanging_pairs(traffic, chip):
+        chip = _refine_pair(traffic, chip, a, b, seed)
     core = np.zeros(n, dtype=np.int64)
     for c in np.unique(chip):
         members = np.flatnonzero(chip == c)
