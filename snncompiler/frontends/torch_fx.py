@@ -5,7 +5,8 @@ The tracer keeps as leaves every module with a registered converter (see
 time in Python, is one) and torch's own built-in modules; user-defined containers are traced
 through, so their children keep their torch qualified names (``"0"``, ``"features.conv1"``).
 
-The fx graph is run once on zeros of shape ``[T, B, *input_shape]`` (fx ``ShapeProp``) so that
+The fx graph is run once on zeros of shape ``[T, B, *input_shape]`` (an fx ``Interpreter``
+that records each node's output shape; fx's own ``ShapeProp`` would import sympy) so that
 functions can be judged by what they do to shapes: ``flatten`` / ``reshape`` / ``view`` that
 turn ``[T, B, d1, ..., dn]`` into ``[T, B, d1*...*dn]`` become :class:`ir.Flatten`; dropout in
 eval and ``contiguous`` are skipped; anything else, each unregistered module, and each place
@@ -15,15 +16,12 @@ collected, and all are reported together in one :class:`UnsupportedLayerError`.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import operator
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import fx, nn
-from torch.fx.passes.shape_prop import ShapeProp
 
 from snncompiler import ir
 from snncompiler.errors import GraphError, UnsupportedLayerError
@@ -45,10 +43,13 @@ class _Tracer(fx.Tracer):
         return find_converter(m) is not None or super().is_leaf_module(m, module_qualified_name)
 
 
+#: Where the probe run leaves a node's output shape in ``node.meta``.
+_SHAPE_KEY = "snnc_shape"
+
+
 def _shape(node: fx.Node) -> tuple[int, ...] | None:
     """Output shape from the probe run (None for non-tensors, or past a failed probe)."""
-    meta = node.meta.get("tensor_meta")
-    return tuple(meta.shape) if hasattr(meta, "shape") else None
+    return node.meta.get(_SHAPE_KEY)
 
 
 def _is_shape_arithmetic(node: fx.Node) -> bool:
@@ -191,14 +192,18 @@ class _Converter:
                                      "branching graphs are not supported, only chains")
 
 
-class _ShapeProbe(ShapeProp):
-    """fx ``ShapeProp`` that remembers the node it is running (to name a failure)."""
+class _ShapeProbe(fx.Interpreter):
+    """Runs the graph, recording each tensor node's output shape in ``node.meta`` and the
+    node it is running (to name a failure)."""
 
     current: fx.Node | None = None
 
     def run_node(self, n: fx.Node):
         self.current = n
-        return super().run_node(n)
+        result = super().run_node(n)
+        if isinstance(result, torch.Tensor):
+            n.meta[_SHAPE_KEY] = tuple(result.shape)
+        return result
 
 
 def _probe(graph_module: fx.GraphModule, input_shape: tuple[int, ...]) -> GraphError | None:
@@ -209,14 +214,14 @@ def _probe(graph_module: fx.GraphModule, input_shape: tuple[int, ...]) -> GraphE
     """
     probe = torch.zeros((_PROBE_STEPS, _PROBE_BATCH, *input_shape))
     runner = _ShapeProbe(graph_module)
+    runner.extra_traceback = False  # keep the error message as torch raised it
     try:
-        with torch.no_grad(), contextlib.redirect_stderr(io.StringIO()):  # ShapeProp prints tracebacks
-            runner.propagate(probe)
+        with torch.no_grad():
+            runner.run(probe)
     except Exception as exc:  # the user's model on the user's input shape: any failure is theirs
-        cause = exc.__cause__ or exc
         where = runner.current.target if runner.current.op == "call_module" else runner.current.name
         return GraphError(f"the model does not run on time-major input [T, B, {', '.join(map(str, input_shape))}]",
-                          [f"{where}: {type(cause).__name__}: {(str(cause).splitlines() or [''])[0]}",
+                          [f"{where}: {type(exc).__name__}: {(str(exc).splitlines() or [''])[0]}",
                            "give the per-sample input shape, channels first, e.g. (2, 128, 128)"])
     return None
 
