@@ -13,7 +13,9 @@ inference at a time (its batch of 1) and, for reference, batched; the ratio comp
 per-inference rates at batch 1. The tables are the compiler's own (partition, place,
 build_tables) for Kapoho Bay. The reference simulator is timed twice: on the events as input
 addresses through the event map (how the chip receives them) and on the dense raster
-through the input routes.
+through the input routes. Then the event-map rate is measured again while a second
+CPU-bound process (a busy loop this script starts and stops) runs beside it: the quiet and
+the loaded rate (on a machine that others share, "quiet" means without our second process).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ import argparse
 import cProfile
 import os
 import pstats
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -114,6 +118,10 @@ def main() -> None:
     print(f"reference simulator, events via event map: {ev_rate:8.1f} inf/s ({1e3 / ev_rate:.2f} ms per inference)")
     print(f"reference simulator, dense raster:         {ref_rate:8.1f} inf/s ({1e3 / ref_rate:.2f} ms per inference)")
     print(f"quantized-graph (batch 1): {q_rate:8.1f} inf/s; batched x{args.runs}: {q_batch_rate:.1f} inf/s")
+    loaded_rate = rate_beside_busy_process(lambda a: simulate_addresses(program, steps, [a]), addresses)
+    print(f"reference simulator, events, beside a CPU-bound process: {loaded_rate:8.1f} inf/s "
+          f"(loaded / quiet = {loaded_rate / ev_rate:.2f}; paper's Kapoho Bay "
+          f"{target.measured.inferences_per_s:g} inf/s: {loaded_rate / target.measured.inferences_per_s:.2f}x)")
     print(f"ratio reference (events) / quantized (batch 1): {ev_rate / q_rate:.2f}; "
           f"paper's Kapoho Bay: {target.measured.inferences_per_s:g} inf/s "
           f"(reference / paper = {ev_rate / target.measured.inferences_per_s:.2f}); bit-exact: {same}")
@@ -122,6 +130,17 @@ def main() -> None:
         profiler.runcall(lambda: [simulate_addresses(program, steps, [a]) for a in addresses])
         pstats.Stats(profiler).sort_stats("cumulative").print_stats(12)
         print_kernel_breakdown(program, ev_runs[0], addresses[0], steps)
+
+
+def rate_beside_busy_process(fn, inputs) -> float:
+    """``rate(fn, inputs)`` while a second process spins on a CPU core (started and stopped here)."""
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)  # let it reach full speed
+        return rate(fn, inputs)[0]
+    finally:
+        busy.kill()
+        busy.wait()
 
 
 def print_kernel_breakdown(program, run, address, steps: int) -> None:

@@ -15,7 +15,8 @@ import snncompiler.nn as snn
 from snncompiler.cli import main
 from snncompiler.dodging.actions import decide, decode_action, dodge_speed
 from snncompiler.dodging.dataset import (SET_NAMES, TRAIN_SET, load_manifest, load_set,
-                                         read_set, synthesize_set, window_spikes, write_set)
+                                         read_set, synthesize_dataset, synthesize_set, window_spikes,
+                                         write_set)
 from snncompiler.dodging.actions import desired_counts
 from snncompiler.dodging.loss import spike_count_loss
 from snncompiler.dodging.train import (TrainConfig, accuracy, batch_input, count_spiking_layers,
@@ -101,6 +102,17 @@ def test_set_is_balanced_seeded_and_round_trips(tiny_set, tmp_path):
     assert np.array_equal(back.labels, tiny_set.labels)
     other = synthesize_set(TRAIN_SET, 4, seed=6)
     assert not np.array_equal(other.stream(0).events, tiny_set.stream(0).events)
+
+
+def test_dataset_on_two_jobs_equals_one_job_bit_for_bit(tmp_path):
+    """Two sets rendered on 2 worker processes: every written file byte-identical to --jobs 1."""
+    sets = (TRAIN_SET, "human_outdoor_low")
+    synthesize_dataset(tmp_path / "one", 3, seed=2, sets=sets, verbose=False, jobs=1)
+    synthesize_dataset(tmp_path / "two", 3, seed=2, sets=sets, verbose=False, jobs=2)
+    names = sorted(p.name for p in (tmp_path / "one").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "two").iterdir()) and len(names) == 4
+    for name in names:
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes(), name
 
 
 def test_window_is_the_last_w_ms_binned(tiny_set):

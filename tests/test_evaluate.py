@@ -73,3 +73,21 @@ def test_eval_command_writes_table_plot_and_json(weights, tmp_path, capsys):
     assert len(rows) == 1 and rows[0]["kep"] is True and rows[0]["n_samples"] == 2
     assert (tmp_path / "ev" / "eval.png").stat().st_size > 1000
     assert "| ball_indoor_normal | 30 | yes | 2 |" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_eval_on_two_jobs_equals_one_job_bit_for_bit(weights, tmp_path):
+    """Two sets x two KEP modes on 2 worker processes: eval.json byte-identical to --jobs 1."""
+    common = ["eval", "--synth", "2", "--sets", "ball_indoor_normal", "human_outdoor_low",
+              "--windows", "30", "--weights", str(weights)]
+    assert main([*common, "-o", str(tmp_path / "one"), "--jobs", "1"]) == 0
+    assert main([*common, "-o", str(tmp_path / "two"), "--jobs", "2"]) == 0
+    one = (tmp_path / "one" / "eval.json").read_bytes()
+    assert one == (tmp_path / "two" / "eval.json").read_bytes()
+    assert len(json.loads(one)) == 4
+
+
+def test_jobs_below_one_is_a_user_error(weights, tmp_path, capsys):
+    code = main(["eval", "--synth", "2", "--sets", "ball_indoor_normal", "--windows", "30",
+                 "--weights", str(weights), "-o", str(tmp_path / "ev"), "--jobs", "0"])
+    assert code == 2 and "--jobs 0" in capsys.readouterr().err

@@ -24,6 +24,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     synth.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     synth.add_argument("--sets", nargs="+", choices=SET_NAMES, default=list(SET_NAMES),
                        metavar="SET", help="only these sets (default: all nine)")
+    synth.add_argument("--jobs", type=int, default=1,
+                       help="worker processes (default 1; the files are the same for any value)")
     synth.add_argument("--png", action="store_true",
                        help="also draw example event frames per set (examples.png)")
     add_format_option(synth)
@@ -33,7 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.n < 1:
         raise ConfigError(f"--n {args.n}: a set needs at least one sample")
-    manifest = synthesize_dataset(args.output, args.n, args.seed, tuple(args.sets))
+    manifest = synthesize_dataset(args.output, args.n, args.seed, tuple(args.sets), jobs=args.jobs)
     if args.png:
         manifest["examples_png"] = str(draw_examples(args.output, tuple(args.sets)))
     if args.format == "json":

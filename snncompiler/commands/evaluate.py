@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 from snncompiler.commands import add_format_option, print_json
-from snncompiler.dodging.dataset import SET_NAMES, load_set, synthesize_set
-from snncompiler.dodging.evaluate import compile_dodgenet, evaluate_set, shipped_weights
+from snncompiler.dodging.dataset import SET_NAMES
+from snncompiler.dodging.evaluate import EvalTask, compile_dodgenet, evaluate_tasks, shipped_weights
 from snncompiler.errors import ConfigError
 from snncompiler.report.dodging import plot_results, result_table
 
@@ -31,16 +31,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--target", default="kapoho-bay")
     parser.add_argument("--no-float", action="store_true", help="skip the float model's figures")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="worker processes (default 1; the results are the same for any value)")
     parser.add_argument("-o", "--output", required=True, help="folder for builds, table, plot, JSON")
     add_format_option(parser)
     parser.set_defaults(func=run)
-
-
-def _samples(args: argparse.Namespace, name: str):
-    if args.data:
-        samples = load_set(args.data, name)
-        return samples.subset(range(min(args.n, len(samples)))) if args.n else samples
-    return synthesize_set(name, args.synth or args.n or 40, args.seed)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,21 +45,20 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     kep_modes = {"both": (False, True), "on": (True,), "off": (False,)}[args.kep]
     progress = lambda message: print(message, file=sys.stderr)  # noqa: E731
-    compiled = {}
-    results = []
+    compiled, tasks = {}, []
     for window in args.windows:
         weights = Path(args.weights) if args.weights else shipped_weights(window)
-        if weights not in compiled:
-            compiled[weights] = compile_dodgenet(weights, args.target, out / f"build-{weights.stem}", progress)
-        program, model = compiled[weights].program, compiled[weights].model
-        for name in args.sets:
-            samples = _samples(args, name)
-            for kep in kep_modes:
-                result = evaluate_set(program, None if args.no_float else model, samples, window, kep,
-                                      args.seed)
-                progress(f"[snnc] {name} W={window} KEP={'on' if kep else 'off'}: chip "
-                         f"{100 * result.chip_success:.1f}% ({weights.name})")
-                results.append(result)
+        build_dir = out / f"build-{weights.stem}"
+        if build_dir not in compiled:
+            compiled[build_dir] = compile_dodgenet(weights, args.target, build_dir, progress)
+        tasks += [EvalTask(build_dir, weights, name, window, kep, not args.no_float,
+                           Path(args.data) if args.data else None, args.n,
+                           args.synth or args.n or 40, args.seed)
+                  for name in args.sets for kep in kep_modes]
+    results = evaluate_tasks(tasks, args.jobs, compiled)
+    for task, result in zip(tasks, results):
+        progress(f"[snnc] {task.set_name} W={task.window_ms} KEP={'on' if task.kep else 'off'}: "
+                 f"chip {100 * result.chip_success:.1f}% ({task.weights.name})")
     table = result_table(results)
     (out / "eval.md").write_text(table + "\n")
     (out / "eval.json").write_text(json.dumps([r.as_dict() for r in results], indent=2, sort_keys=True) + "\n")

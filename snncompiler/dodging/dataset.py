@@ -10,7 +10,9 @@ half approaching from the left and half from the right (in seeded random pairs).
 dodges the other way, :mod:`snncompiler.dodging.actions`).
 
 **Seeds**: sample ``i`` of set ``k`` is rendered from ``numpy.random.default_rng([seed, k, i])``,
-so a set of ``n`` samples is the first ``n`` of a bigger one, whatever order they are made in.
+so a set of ``n`` samples is the first ``n`` of a bigger one, whatever order they are made in,
+and rendering on ``jobs`` processes (:func:`~snncompiler.parallel.ordered_map`) gives the
+same bytes as on one.
 
 **Files** (in the output directory):
 
@@ -46,6 +48,7 @@ from snncompiler.events.prepare import DEFAULT_STEP_US, PAPER_SIZE, bin_events
 from snncompiler.events.synthetic import LIGHTINGS, SENSOR, render_resized
 from snncompiler.events.synthetic_scene import DAVIS346_SIZE
 from snncompiler.events.types import EventStream, make_events
+from snncompiler.parallel import check_jobs, ordered_map
 
 FORMAT_VERSION = 1
 SAMPLE_MS = 100.0
@@ -123,25 +126,57 @@ def balanced_labels(n: int, seed: int, set_index: int) -> np.ndarray:
     return pairs[:n]
 
 
-def synthesize_set(name: str, n: int, seed: int, duration_ms: float = SAMPLE_MS,
-                   progress: Callable[[int], None] | None = None) -> SampleSet:
-    """Render the ``n`` samples of set ``name`` (see the module docstring for seeds)."""
-    set_index, spec = _spec(name)
+#: One sample to render: ``(seed, set index, sample index, label, duration_ms)``.
+SampleJob = tuple[int, int, int, int, float]
+
+
+def _render(job: SampleJob) -> tuple[np.ndarray, int, int]:
+    """Events, object and noise event counts of one sample (module docstring, Seeds)."""
+    seed, set_index, index, label, duration_ms = job
+    spec = SETS[set_index]
+    sample = render_resized(np.random.default_rng([seed, set_index, index]), spec.kind,
+                            -1 if label == 0 else 1, LIGHTINGS[spec.lighting], duration_ms)
+    return sample.stream.events, sample.n_object_events, sample.n_noise_events
+
+
+def _set_jobs(name: str, n: int, seed: int, duration_ms: float) -> tuple[np.ndarray, list[SampleJob]]:
+    set_index, _ = _spec(name)
     if n < 1:
         raise ConfigError(f"--n {n}: a set needs at least one sample")
     labels = balanced_labels(n, seed, set_index)
-    parts, n_obj, n_noise = [], np.zeros(n, np.int64), np.zeros(n, np.int64)
-    for i, label in enumerate(labels):
-        rng = np.random.default_rng([seed, set_index, i])
-        sample = render_resized(rng, spec.kind, -1 if label == 0 else 1,
-                                LIGHTINGS[spec.lighting], duration_ms)
-        parts.append(sample.stream.events)
-        n_obj[i], n_noise[i] = sample.n_object_events, sample.n_noise_events
-        if progress is not None:
-            progress(i + 1)
+    return labels, [(seed, set_index, i, int(label), duration_ms) for i, label in enumerate(labels)]
+
+
+def _assemble(name: str, labels: np.ndarray, rendered: list[tuple[np.ndarray, int, int]]) -> SampleSet:
+    parts = [events for events, _, _ in rendered]
     sizes = np.array([len(p) for p in parts], np.int64)
-    return SampleSet(name, np.concatenate(parts), np.concatenate([[0], np.cumsum(sizes)]),
-                     labels, n_obj, n_noise)
+    return SampleSet(name, np.concatenate(parts), np.concatenate([[0], np.cumsum(sizes)]), labels,
+                     np.array([r[1] for r in rendered], np.int64),
+                     np.array([r[2] for r in rendered], np.int64))
+
+
+def synthesize_set(name: str, n: int, seed: int, duration_ms: float = SAMPLE_MS,
+                   progress: Callable[[int], None] | None = None, jobs: int = 1) -> SampleSet:
+    """Render the ``n`` samples of set ``name`` (see the module docstring for seeds) on
+    ``jobs`` processes; ``progress`` is called after each sample when ``jobs`` is 1."""
+    labels, jobs_list = _set_jobs(name, n, seed, duration_ms)
+    if check_jobs(jobs) > 1:
+        return _assemble(name, labels, ordered_map(_render, jobs_list, jobs))
+    rendered = []
+    for job in jobs_list:
+        rendered.append(_render(job))
+        if progress is not None:
+            progress(len(rendered))
+    return _assemble(name, labels, rendered)
+
+
+def synthesize_sets(names: tuple[str, ...], n: int, seed: int, jobs: int,
+                    duration_ms: float = SAMPLE_MS) -> list[SampleSet]:
+    """Every set of ``names``, all samples on one pool of ``jobs`` processes."""
+    planned = [(name, *_set_jobs(name, n, seed, duration_ms)) for name in names]
+    rendered = ordered_map(_render, [job for _, _, jobs_list in planned for job in jobs_list], jobs)
+    return [_assemble(name, labels, rendered[k * n:(k + 1) * n])
+            for k, (name, labels, _) in enumerate(planned)]
 
 
 def write_set(path: str | Path, samples: SampleSet) -> Path:
@@ -208,8 +243,11 @@ def _set_summary(spec: SetSpec, samples: SampleSet) -> dict:
 
 
 def synthesize_dataset(out_dir: str | Path, n: int = DEFAULT_N_PER_SET, seed: int = 0,
-                       sets: tuple[str, ...] = SET_NAMES, verbose: bool = True) -> dict:
-    """Render and write every set, the manifest and the labels; returns the manifest."""
+                       sets: tuple[str, ...] = SET_NAMES, verbose: bool = True, jobs: int = 1) -> dict:
+    """Render and write every set, the manifest and the labels; returns the manifest.
+
+    With ``jobs > 1`` every sample of every set is rendered on one pool of ``jobs``
+    processes first (identical files: module docstring, Seeds)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     manifest = {"format_version": FORMAT_VERSION, "generator": "snncompiler synthetic event "
@@ -218,9 +256,11 @@ def synthesize_dataset(out_dir: str | Path, n: int = DEFAULT_N_PER_SET, seed: in
                 "step_us": DEFAULT_STEP_US, "label_names": list(LABEL_NAMES),
                 "sensor_model": asdict(SENSOR), "sets": {}}
     rows = ["set,index,label,n_events"]
+    rendered = dict(zip(sets, synthesize_sets(sets, n, seed, jobs))) if check_jobs(jobs) > 1 else {}
     for name in sets:
         start = time.perf_counter()
-        samples = synthesize_set(name, n, seed, progress=_progress_printer(name, n, verbose))
+        samples = rendered[name] if name in rendered else synthesize_set(
+            name, n, seed, progress=_progress_printer(name, n, verbose))
         write_set(out_dir / f"{name}.npz", samples)
         manifest["sets"][name] = _set_summary(_spec(name)[1], samples)
         rows += [f"{name},{i},{lab},{cnt}"

@@ -13,6 +13,10 @@ For one data set, window ``W`` and KEP choice (DESIGN section 5, paper section I
 
 A sample succeeds when the decoded approach direction equals its label; a tie (no decision)
 is a failure. The energy estimate uses the reference simulator's counters.
+
+Many evaluations (:class:`EvalTask`: set x window x KEP) run on ``jobs`` processes with
+:func:`evaluate_tasks`; each task is seeded by itself and torch runs on one thread in every
+process, so the results are bit for bit those of ``jobs = 1``.
 """
 
 from __future__ import annotations
@@ -26,11 +30,13 @@ from torch import nn
 from snncompiler.artifact import Build, load
 
 from snncompiler.dodging.actions import decide
-from snncompiler.dodging.dataset import SAMPLE_MS, SampleSet, window_spikes
+from snncompiler.dodging.dataset import SAMPLE_MS, SampleSet, load_set, synthesize_set, window_spikes
 from snncompiler.dodging.train import count_spiking_layers, output_counts
 from snncompiler.errors import ConfigError
 from snncompiler.event_map import input_address
 from snncompiler.events.kep import extract_key_events
+from snncompiler.frontends.model_files import load_model
+from snncompiler.parallel import ordered_map
 from snncompiler.sim.energy import estimate
 from snncompiler.pipeline import compile_recipe
 from snncompiler.recipe import resolve_recipe
@@ -157,3 +163,68 @@ def compile_dodgenet(weights: Path, target: str, output: Path,
     outcome = compile_recipe(recipe, progress=progress)
     build = load(outcome.build_dir)
     return CompiledNetwork(build, load_program(build.tables, build.target), outcome.loaded.module)
+
+
+@dataclass(frozen=True)
+class EvalTask:
+    """One evaluation: a build (and its weights, for the float model), a set, a window and
+    KEP. Samples come from ``data`` (a ``snnc dataset synth`` folder; its first ``n`` when
+    given) or are rendered: ``n_synth`` samples seeded by ``seed``."""
+
+    build_dir: Path
+    weights: Path
+    set_name: str
+    window_ms: int
+    kep: bool
+    with_float: bool
+    data: Path | None
+    n: int | None
+    n_synth: int
+    seed: int
+
+
+#: Per process: build folder -> (reference program, float model), loaded once.
+_NETWORKS: dict[Path, tuple[ReferenceProgram, nn.Module | None]] = {}
+
+
+def _single_thread(networks: dict[Path, tuple[ReferenceProgram, nn.Module | None]]) -> None:
+    """Worker set-up: torch on one thread (so float results do not depend on ``jobs``) and
+    the networks the parent already holds (empty in a fresh worker)."""
+    import torch
+    torch.set_num_threads(1)
+    _NETWORKS.update(networks)
+
+
+def _network(task: EvalTask) -> tuple[ReferenceProgram, nn.Module | None]:
+    if task.build_dir not in _NETWORKS:
+        build = load(task.build_dir)
+        model = load_model(DEFINITION, weights=task.weights).module if task.with_float else None
+        _NETWORKS[task.build_dir] = (load_program(build.tables, build.target), model)
+    return _NETWORKS[task.build_dir]
+
+
+def task_samples(task: EvalTask) -> SampleSet:
+    """The samples a task evaluates (see :class:`EvalTask`)."""
+    if task.data is not None:
+        samples = load_set(task.data, task.set_name)
+        return samples.subset(range(min(task.n, len(samples)))) if task.n else samples
+    return synthesize_set(task.set_name, task.n_synth, task.seed)
+
+
+def run_task(task: EvalTask) -> SetResult:
+    """Evaluate one task (in whichever process holds it)."""
+    program, model = _network(task)
+    return evaluate_set(program, model if task.with_float else None, task_samples(task),
+                        task.window_ms, task.kep, task.seed)
+
+
+def evaluate_tasks(tasks: list[EvalTask], jobs: int,
+                   compiled: dict[Path, CompiledNetwork] | None = None) -> list[SetResult]:
+    """Every task's result, in task order, on ``jobs`` processes (module docstring).
+
+    ``compiled`` (build folder -> network) saves this process from re-loading builds it
+    has just made; workers load each build once from its folder.
+    """
+    held = {path: (net.program, net.model) for path, net in (compiled or {}).items()}
+    return ordered_map(run_task, tasks, jobs, initializer=_single_thread,
+                       initargs=(held if jobs == 1 else {},))
