@@ -16,17 +16,19 @@ Run: ``.venv/bin/python benchmarks/bench_compile.py [--skip-1e6]``
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
 from snncompiler.passes.partition import partition
 from snncompiler.passes.place import place
 from snncompiler.passes.tables_build import build_tables
-from snncompiler.qgraph import QuantizedGraph, connections
-from snncompiler.synthetic import ConvSpec, DenseSpec, PoolSpec, build_qgraph, dodgenet_qgraph
+from snncompiler.ir.qgraph import QuantizedGraph, connections
 from snncompiler.target import Target, load_target
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # the hand-built test networks live with the tests
+from synthetic_nets import ConvSpec, DenseSpec, PoolSpec, build_qgraph, dodgenet_qgraph  # noqa: E402
 
 SYNTHETIC = {
     "synthetic-1e5": ((2, 128, 128), [ConvSpec(3, 3, padding=1), PoolSpec(2), ConvSpec(8, 3, padding=1),

@@ -23,11 +23,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_compile import SYNTHETIC  # noqa: E402
 
-from snncompiler.passes.partition import Partitioning, partition  # noqa: E402
+from snncompiler.ir.partitioning import Partitioning  # noqa: E402
+from snncompiler.passes.partition import partition  # noqa: E402
 from snncompiler.passes.place import metis_chips, place, traffic_graph  # noqa: E402
 from snncompiler.sim.quantized import simulate_quantized  # noqa: E402
-from snncompiler.synthetic import build_qgraph  # noqa: E402
 from snncompiler.target import Target, load_target  # noqa: E402
+from synthetic_nets import build_qgraph  # noqa: E402  (tests/, put on the path by bench_compile)
 
 
 def spike_counts(qgraph, target: Target, steps: int) -> dict[str, np.ndarray]:

@@ -35,8 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from snncompiler.event_map import input_address  # noqa: E402
 from snncompiler.frontends.model_files import import_definition  # noqa: E402
+from snncompiler.ir.event_map import input_address  # noqa: E402
 from snncompiler.frontends.torch_fx import trace  # noqa: E402
 from snncompiler.passes.partition import partition  # noqa: E402
 from snncompiler.passes.place import place  # noqa: E402

@@ -39,7 +39,7 @@ import numpy as np  # noqa: E402
 
 from snncompiler.artifact import load  # noqa: E402
 from snncompiler.cli import main  # noqa: E402
-from snncompiler.commands.simulate import read_input, run_input  # noqa: E402
+from snncompiler.sim.inputs import read_input, run_input  # noqa: E402
 from snncompiler.dodging.actions import window_actions  # noqa: E402
 from snncompiler.runtime import RecordingSource, Runtime, run_loop  # noqa: E402
 from snncompiler.sim.reference import load_program  # noqa: E402

@@ -26,7 +26,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from snncompiler.dodging.actions import decide  # noqa: E402
+from snncompiler.sim.compare import decide  # noqa: E402
 from snncompiler.dodging.dataset import synthesize_set, window_spikes  # noqa: E402
 from snncompiler.frontends.model_files import load_model  # noqa: E402
 from snncompiler.nn.fixed_point import chip_equivalent  # noqa: E402

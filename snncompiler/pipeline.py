@@ -21,17 +21,20 @@ from typing import Any
 import numpy as np
 
 from snncompiler.artifact import failure_report_dir, write_build, write_failure_report
-from snncompiler.artifact.placement import placement_doc
+from snncompiler.artifact.placement_doc import placement_doc
 from snncompiler.errors import ConfigError, ResourceLimitError
 from snncompiler.frontends.checkpoint import load_declared
 from snncompiler.frontends.model_files import LoadedModel, load_model
+from snncompiler.ir.partitioning import Partitioning
+from snncompiler.ir.placement import Placement
+from snncompiler.ir.tables import Tables
 from snncompiler.passes.checks import check_partitioning, check_tables
-from snncompiler.passes.partition import Partitioning, partition
-from snncompiler.passes.place import Placement, place
+from snncompiler.passes.partition import partition
+from snncompiler.passes.place import place
 from snncompiler.passes.quantize import QuantizeOptions, QuantizeResult, quantize
 from snncompiler.passes.tables_build import build_tables
 from snncompiler.recipe import Recipe
-from snncompiler.tables import Tables
+from snncompiler.report.html import render_html
 from snncompiler.target import Target, load_target
 
 #: The stages, in the order they run; ``--until`` takes one of these names.
@@ -73,7 +76,7 @@ def _place_or_report(partitioning: Partitioning, target: Target, output: Path | 
         locations = None if tried is None else np.stack([tried.chip, tried.core], axis=1)
         doc = placement_doc(getattr(exc, "partitioning", None), target,
                             locations, error=exc.message)
-        report = write_failure_report(failure_report_dir(output), doc, target)
+        report = write_failure_report(failure_report_dir(output), doc, render_html(doc, target))
         raise ResourceLimitError(exc.summary, [*exc.problems, f"placement report written to {report}"]) from None
 
 
@@ -121,5 +124,5 @@ def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
     doc = placement_doc(placement.partitioning, target, np.stack([placement.chip, placement.core], axis=1))
     outcome.build_dir = _timed("emit", progress, seconds, lambda: write_build(
         recipe.output_path, recipe=recipe, target=target, qgraph=qgraph, placement=doc,
-        tables=outcome.tables))
+        tables=outcome.tables, report_html=render_html(doc, target)))
     return outcome

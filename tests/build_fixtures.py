@@ -10,11 +10,12 @@ from __future__ import annotations
 import numpy as np
 
 from snncompiler.artifact.format import CoreDoc, LayerPlacementDoc, PieceDoc, PlacementDoc, ResourceUse
-from snncompiler.event_map import EventMap, address_to_neuron
-from snncompiler.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer, dense_matrix
-from snncompiler.tables import (
+from snncompiler.ir.event_map import EventMap, address_to_neuron
+from snncompiler.ir.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer, dense_matrix
+from snncompiler.ir.tables import (
     FORMAT_SPARSE, CompartmentTable, CoreTables, InputAxonTable, LayerInfo, NeuronAddresses,
-    Routes, SynapseTable, Tables, list_words)
+    Routes, SynapseTable, Tables)
+from snncompiler.costs import list_words
 from snncompiler.target import Target
 
 INPUT_SHAPE = (2, 2, 3)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from snncompiler.synthetic import ConvSpec, DenseSpec, PoolSpec, build_qgraph
+from synthetic_nets import ConvSpec, DenseSpec, PoolSpec, build_qgraph
 from snncompiler.target import TARGETS_DIR, load_target
 
 #: Small core limits so that tiny networks split a lot (others copied from loihi1.yaml).

@@ -7,16 +7,16 @@ shuffled. For every ``(source neuron, core)`` pair with synapses, the row of
 ``(local compartment, weight)`` is stored as a list relative to its smallest compartment
 (the base); identical rows share one input axon (merged axons, as in pooling windows) and
 rows equal up to the base share one list. It exercises every indirection of
-:mod:`snncompiler.tables` while being simple enough to trust.
+:mod:`snncompiler.ir.tables` while being simple enough to trust.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from snncompiler.event_map import EventMap, address_to_neuron
-from snncompiler.qgraph import QuantizedGraph, connections
-from snncompiler.tables import (FORMAT_SPARSE, CompartmentTable, CoreTables, InputAxonTable,
+from snncompiler.ir.event_map import EventMap, address_to_neuron
+from snncompiler.ir.qgraph import QuantizedGraph, connections
+from snncompiler.ir.tables import (FORMAT_SPARSE, CompartmentTable, CoreTables, InputAxonTable,
                                 LayerInfo, NeuronAddresses, Routes, SynapseTable, Tables)
 from snncompiler.target import Target
 

@@ -15,9 +15,10 @@ from snncompiler import artifact
 from snncompiler.artifact import io as artifact_io
 from snncompiler.artifact import load, write_build
 from snncompiler.errors import ArtifactError
-from snncompiler.qgraph import dense_matrix
+from snncompiler.ir.qgraph import dense_matrix
+from snncompiler.passes.readback import weights_from_tables
 from snncompiler.recipe import resolve_recipe
-from snncompiler.tables import weights_from_tables
+from snncompiler.report.html import render_html
 from snncompiler.target import load_target
 
 REPO = Path(__file__).resolve().parents[1]
@@ -39,7 +40,8 @@ def _write(dest: Path, parts, target, tables=None) -> Path:
     qgraph, good_tables, placement = parts
     recipe = resolve_recipe(REPO / "models" / "dodgenet.yaml", {"output": str(dest)})
     return write_build(dest, recipe=recipe, target=target, qgraph=qgraph, placement=placement,
-                       tables=good_tables if tables is None else tables)
+                       tables=good_tables if tables is None else tables,
+                       report_html=render_html(placement, target))
 
 
 @pytest.fixture()
@@ -277,7 +279,7 @@ def test_an_interrupted_write_leaves_nothing_behind(tmp_path, parts, target, mon
 
 def test_a_failed_rewrite_keeps_the_old_build(build, parts, target, monkeypatch):
     before = _files(build)
-    monkeypatch.setattr(artifact, "render_html", lambda *a: 1 / 0)
+    monkeypatch.setattr(artifact, "write_tables", lambda *a: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         _write(build, parts, target)
     assert _files(build) == before

@@ -15,7 +15,7 @@ import yaml
 from torch import nn
 
 import snncompiler.nn as snn
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.architecture import TimeSpec
 from snncompiler.cli import main
 from snncompiler.errors import ModelFormatError

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from snncompiler.qgraph import CompartmentParams
+from snncompiler.ir.qgraph import CompartmentParams
 from snncompiler.sim.compartment import CompartmentConstants, compartment_step
 
 DECAY_BITS, CURRENT_BITS = 12, 23

@@ -13,7 +13,8 @@ from torch import nn
 
 import snncompiler.nn as snn
 from snncompiler.cli import main
-from snncompiler.dodging.actions import decide, decode_action, dodge_speed
+from snncompiler.dodging.actions import decode_action, dodge_speed
+from snncompiler.sim.compare import decide
 from snncompiler.dodging.dataset import (SET_NAMES, TRAIN_SET, load_manifest, load_set,
                                          read_set, synthesize_dataset, synthesize_set, window_spikes,
                                          write_set)
@@ -78,13 +79,14 @@ def test_ties_and_silence_mean_stay(counts):
 def test_batched_decisions_and_speeds():
     counts = np.array([[5, 1], [0, 9], [4, 4], [0, 0]])
     assert decide(counts).tolist() == [0, 1, -1, -1]
+    assert decide(np.array([[1, 3, 3], [0, 2, 1]])).tolist() == [-1, 1]   # any channel count
     assert dodge_speed(counts, n_true=10, alpha=2.0).tolist() == [1.0, 1.8, 0.0, 0.0]
     assert accuracy(counts, np.array([0, 1, 0, 1])) == 0.5   # ties count as wrong
 
 
 def test_bad_counts_are_refused():
     with pytest.raises(SimulationInputError, match="2 output channels"):
-        decide(np.zeros((4, 3)))
+        dodge_speed(np.zeros((4, 3)), n_true=10)
     with pytest.raises(SimulationInputError, match="negative"):
         decode_action([-1, 2], n_true=70)
 

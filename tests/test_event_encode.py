@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from snncompiler.errors import ArtifactError, EventDataError
-from snncompiler.event_map import EventMap
+from snncompiler.ir.event_map import EventMap
 from snncompiler.events.encode import (TIME_FLAG, address_sequence, decode_address_sequence,
                                        event_addresses, event_frame, event_spike_tensor,
                                        pack_words)

@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 import snncompiler.nn as snn
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.errors import GraphError, ModelFormatError, UnsupportedLayerError
 from snncompiler.frontends import load_model, trace
 

@@ -20,7 +20,7 @@ from torch import nn
 
 import snncompiler.nn as snn
 from conftest import active_dodgenet
-from snncompiler.artifact.placement import placement_doc
+from snncompiler.artifact.placement_doc import placement_doc
 from snncompiler.frontends.torch_fx import trace
 from snncompiler.passes.partition import partition
 from snncompiler.passes.place import place

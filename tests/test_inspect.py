@@ -14,7 +14,7 @@ import pytest
 
 from build_fixtures import tiny_placement, tiny_qgraph, tiny_tables
 from snncompiler.artifact import failure_report_dir, write_build, write_failure_report
-from snncompiler.artifact.placement import placement_doc
+from snncompiler.artifact.placement_doc import placement_doc
 from snncompiler.cli import main
 from snncompiler.passes.partition import partition
 from snncompiler.recipe import resolve_recipe
@@ -36,8 +36,9 @@ def build(tmp_path, target) -> Path:
     tables = tiny_tables(qgraph, target)
     recipe = resolve_recipe(None, {"model": str(REPO / "models" / "dodgenet.py"),
                                    "target": "kapoho-bay", "output": str(tmp_path / "build")})
+    doc = tiny_placement(tables, target)
     return write_build(tmp_path / "build", recipe=recipe, target=target, qgraph=qgraph,
-                       placement=tiny_placement(tables, target), tables=tables)
+                       placement=doc, tables=tables, report_html=render_html(doc, target))
 
 
 def test_inspect_prints_used_over_limit_per_core_and_per_layer(build, capsys):
@@ -129,7 +130,7 @@ def test_failure_report_is_written_beside_the_output_and_inspectable(tmp_path, t
     message = "the network needs 300 cores, wolf-mountain has 128"
     doc = placement_doc(parts, target, locations=None, error=message)
     folder = failure_report_dir(tmp_path / "build")
-    report = write_failure_report(folder, doc, target)
+    report = write_failure_report(folder, doc, render_html(doc, target))
     assert report == tmp_path / "build.failed" / "report.html" and report.is_file()
     assert not (tmp_path / "build").exists()
     assert "Placement failed." in report.read_text() and message in report.read_text()

@@ -15,7 +15,7 @@ import pytest
 from snncompiler.cli import main
 from snncompiler.errors import ExportError
 from snncompiler.export.netx import write_netx
-from snncompiler.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
+from snncompiler.ir.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
 from snncompiler.sim.quantized import simulate_quantized, with_drain
 from snncompiler.target import load_target
 

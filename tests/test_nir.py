@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 import snncompiler.nn as snn
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.cli import main
 from snncompiler.errors import ConfigError, ModelFormatError, UnsupportedLayerError
 from snncompiler.export.nir_export import graph_to_nir, write_nir

@@ -12,8 +12,9 @@ from compile_helpers import random_qgraph, tiny_target
 
 from snncompiler.errors import ResourceLimitError, TableCheckError
 from snncompiler.passes.checks import check_partitioning
-from snncompiler.passes.partition import ADDITIVE, pack_pieces, partition
-from snncompiler.synthetic import ConvSpec, DenseSpec, PoolSpec, build_qgraph, dodgenet_qgraph
+from snncompiler.passes.partition import pack_pieces, partition
+from snncompiler.ir.partitioning import ADDITIVE
+from synthetic_nets import ConvSpec, DenseSpec, PoolSpec, build_qgraph, dodgenet_qgraph
 from snncompiler.target import load_target
 
 

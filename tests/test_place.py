@@ -12,7 +12,7 @@ from snncompiler.errors import ResourceLimitError
 from snncompiler.passes.partition import partition
 from snncompiler.passes.place import metis_chips, place
 from snncompiler.passes.tables_build import build_tables
-from snncompiler.synthetic import ConvSpec, build_qgraph
+from synthetic_nets import ConvSpec, build_qgraph
 from snncompiler.target import load_target
 
 

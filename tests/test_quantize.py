@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.errors import QuantizationError
 from snncompiler.passes.quantize import quantize
-from snncompiler.qgraph import dense_matrix
+from snncompiler.ir.qgraph import dense_matrix
 
 
 def dense_graph(weight, *, threshold=0.8, current_decay=0.75, voltage_decay=0.96875, bias=0.0,

@@ -17,7 +17,7 @@ import snncompiler.nn as snn
 from naive_tables import naive_tables
 from conftest import active_dodgenet
 from snncompiler.errors import ArtifactError, SimulationInputError
-from snncompiler.event_map import input_address
+from snncompiler.ir.event_map import input_address
 from snncompiler.frontends.torch_fx import trace
 from snncompiler.passes.quantize import QuantizeOptions, quantize
 from snncompiler.sim.compartment import CompartmentConstants, compartment_step
@@ -27,7 +27,7 @@ from snncompiler.sim.reference_kernel import (AXON_BASE, AXON_FIRST_HI, AXON_RUN
                                               AXON_SHIFT, AXON_SYN_HI, AXON_SYN_LO, AXON_TARGET,
                                               RUN_OFFSET, RUN_SYNAPSE, advance)
 from snncompiler.target import TARGETS_DIR, load_target
-from snncompiler.tables import CoreTables, SynapseTable, Tables
+from snncompiler.ir.tables import CoreTables, SynapseTable, Tables
 
 
 def small_target(tmp_path, compartments: int, cores_per_chip: int, chips: tuple[int, int]):

@@ -220,7 +220,7 @@ def test_udp_burst_with_faults_is_counted_and_the_loop_survives(build):
 
 
 def steps_of(events: np.ndarray, height: int, n_steps: int) -> list[Step]:
-    from snncompiler.event_map import input_address
+    from snncompiler.ir.event_map import input_address
     step = events["t"] // 1000
     return [Step(k, np.unique(input_address(events["x"][step == k], events["y"][step == k],
                                             events["p"][step == k], height)),

@@ -11,13 +11,15 @@ import pytest
 from compile_helpers import random_qgraph, run_words_oracle, tiny_target
 
 from snncompiler.errors import TableCheckError
-from snncompiler.event_map import input_address
+from snncompiler.ir.event_map import input_address
 from snncompiler.passes.checks import check_tables
 from snncompiler.passes.partition import partition
 from snncompiler.passes.place import place
 from snncompiler.passes.tables_build import build_tables
-from snncompiler.qgraph import connections, dense_matrix
-from snncompiler.tables import FORMAT_SPARSE, connections_from_tables, list_words, weights_from_tables
+from snncompiler.ir.qgraph import connections, dense_matrix
+from snncompiler.ir.tables import FORMAT_SPARSE
+from snncompiler.passes.readback import connections_from_tables, weights_from_tables
+from snncompiler.costs import list_words
 from snncompiler.target import load_target
 
 SEEDS = range(24)

@@ -12,8 +12,9 @@ from build_fixtures import tiny_placement, tiny_qgraph, tiny_tables
 from snncompiler.artifact import load, write_build
 from snncompiler.cli import main
 from snncompiler.recipe import resolve_recipe
+from snncompiler.report.html import render_html
 from snncompiler.sim.quantized import simulate_quantized, with_drain
-from snncompiler.tables import CoreTables, SynapseTable, Tables
+from snncompiler.ir.tables import CoreTables, SynapseTable, Tables
 from snncompiler.target import load_target
 
 REPO = Path(__file__).resolve().parents[1]
@@ -28,8 +29,9 @@ def write(dest: Path, target, tables: Tables | None = None) -> Path:
     qgraph = tiny_qgraph(seed=3)
     good = tiny_tables(qgraph, target)
     recipe = resolve_recipe(REPO / "models" / "dodgenet.yaml", {"output": str(dest)})
+    doc = tiny_placement(good, target)
     return write_build(dest, recipe=recipe, target=target, qgraph=qgraph,
-                       placement=tiny_placement(good, target), tables=tables or good)
+                       placement=doc, tables=tables or good, report_html=render_html(doc, target))
 
 
 def with_weight(tables: Tables, core_index: int, synapse: int, value: int) -> Tables:

@@ -19,7 +19,7 @@ narrowest integer type holding its values, declared in the manifest and checked 
                          binding constraint; cores used and the lower bound
     tables.json          TablesDoc: layers, input, shifts, and every core's entry counts
     cores/<table>_<field>.npy      per-core tables, concatenated over cores in (chip, core)
-                         order (see snncompiler.artifact.tables): compartments_* (layer,
+                         order (see snncompiler.artifact.tables_io): compartments_* (layer,
                          neuron, profile, bias; profile_* registers; threshold_vth_mant),
                          synapses_* (CSR ptr, offset runs, weight fields; per list
                          wgt_exp, storage, delay_bits, words), input_axons_{list,base}, output_axons_{ptr,chip,
@@ -49,22 +49,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from snncompiler import __version__
 from snncompiler.artifact.checks import placement_problems, table_problems
 from snncompiler.artifact.format import SCHEMA_VERSION, FileEntry, Manifest, PlacementDoc, TargetRecord
 from snncompiler.artifact.io import (
     MANIFEST_NAME, DirectoryReader, DirectoryWriter, encode_json, fingerprint, parse_json,
     write_atomically)
-from snncompiler.artifact.qgraph import read_qgraph, write_qgraph
-from snncompiler.artifact.tables import read_tables, write_tables
+from snncompiler.artifact.qgraph_io import read_qgraph, write_qgraph
+from snncompiler.artifact.tables_io import read_tables, write_tables
 from snncompiler.errors import ArtifactError, ConfigError, TargetError
-from snncompiler.qgraph import QuantizedGraph
+from snncompiler.ir.qgraph import QuantizedGraph
 from snncompiler.recipe import Recipe
-from snncompiler.report.html import render_html
 from snncompiler.schema import read_yaml_mapping
-from snncompiler.tables import Tables
+from snncompiler.ir.tables import Tables
 from snncompiler.target import Target, resolve_target_path
 
 TARGET_NAME = "target.json"
@@ -105,8 +102,11 @@ def input_files(recipe: Recipe) -> dict[str, FileEntry]:
 
 
 def write_build(dest: str | Path, *, recipe: Recipe, target: Target, qgraph: QuantizedGraph,
-                placement: PlacementDoc, tables: Tables) -> Path:
+                placement: PlacementDoc, tables: Tables, report_html: str) -> Path:
     """Write the build directory ``dest`` (see FORMAT) atomically; returns its path.
+
+    ``report_html`` is the placement report page, rendered by the caller
+    (:func:`snncompiler.report.html.render_html`): this module writes files, it draws nothing.
 
     Raises
     ------
@@ -124,7 +124,7 @@ def write_build(dest: str | Path, *, recipe: Recipe, target: Target, qgraph: Qua
         write_qgraph(writer, qgraph, weight_step)
         writer.write_json(PLACEMENT_NAME, placement)
         write_tables(writer, tables, weight_step)
-        writer.write_bytes(REPORT_NAME, render_html(placement, target).encode())
+        writer.write_bytes(REPORT_NAME, report_html.encode())
         manifest = Manifest(schema_version=SCHEMA_VERSION, compiler_version=__version__,
                             target=record, inputs=inputs,
                             # Where the build goes is not what it is: the output is not recorded.
@@ -188,7 +188,7 @@ def failure_report_dir(output: str | Path) -> Path:
     return output.parent / f"{output.name}.failed"
 
 
-def write_failure_report(dir_or_path: str | Path, placement: PlacementDoc, target: Target) -> Path:
+def write_failure_report(dir_or_path: str | Path, placement: PlacementDoc, report_html: str) -> Path:
     """Write ``placement.json`` and ``report.html`` of a failed placement into a folder.
 
     Parameters
@@ -197,9 +197,9 @@ def write_failure_report(dir_or_path: str | Path, placement: PlacementDoc, targe
         The folder (made if needed; see :func:`failure_report_dir`).
     placement
         What was tried, with ``status="failed"`` and the error message
-        (:func:`snncompiler.artifact.placement.placement_doc` with ``error=...``).
-    target
-        The target that was compiled for.
+        (:func:`snncompiler.artifact.placement_doc.placement_doc` with ``error=...``).
+    report_html
+        The page :func:`snncompiler.report.html.render_html` drew of ``placement``.
 
     Returns
     -------
@@ -209,7 +209,7 @@ def write_failure_report(dir_or_path: str | Path, placement: PlacementDoc, targe
     folder = Path(dir_or_path)
     folder.mkdir(parents=True, exist_ok=True)
     for name, data in ((PLACEMENT_NAME, encode_json(placement)),
-                       (REPORT_NAME, render_html(placement, target).encode())):
+                       (REPORT_NAME, report_html.encode())):
         staged = folder / f".{name}.tmp"
         staged.write_bytes(data)
         os.replace(staged, folder / name)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from snncompiler.artifact.format import PlacementDoc
-from snncompiler.tables import CoreTables, Routes, Tables
+from snncompiler.ir.tables import CoreTables, Routes, Tables, core_key
 from snncompiler.target import Target
 
 
@@ -94,8 +94,8 @@ def _route_problems(routes: Routes, n_sources: int, axons_of: dict[tuple[int, in
         return problems + [f"{what}: chip, core and axon arrays differ in length"]
     keys = np.array(sorted(axons_of), np.int64).reshape(-1, 2)
     limit = np.array([axons_of[tuple(k)] for k in keys.tolist()], np.int64)
-    flat = keys[:, 0] * (1 << 32) + keys[:, 1]
-    want = routes.chip * (1 << 32) + routes.core
+    flat = core_key(keys[:, 0], keys[:, 1])
+    want = core_key(routes.chip, routes.core)
     pos = np.clip(np.searchsorted(flat, want), 0, max(len(flat) - 1, 0))
     exists = (flat[pos] == want) if len(flat) else np.zeros(want.size, bool)
     if not np.all(exists):
@@ -112,11 +112,11 @@ def _address_problems(tables: Tables) -> list[str]:
     comp_neuron = np.concatenate([c.compartments.neuron for c in tables.cores] or [np.zeros(0, np.int64)])
     n_comp = np.array([c.compartments.n_compartments for c in tables.cores], np.int64)
     start = np.concatenate([[0], np.cumsum(n_comp)[:-1]]).astype(np.int64)
-    keys = np.array([c.chip_id * (1 << 32) + c.core_id for c in tables.cores], np.int64)
+    keys = tables.core_keys()
     problems = []
     for index, (layer, addr) in enumerate(zip(tables.layers, tables.neuron_addresses)):
         where = f"addresses/ (layer {layer.name})"
-        want = addr.chip * (1 << 32) + addr.core
+        want = core_key(addr.chip, addr.core)
         pos = np.clip(np.searchsorted(keys, want), 0, max(len(keys) - 1, 0))
         if addr.layer != layer.name or addr.compartment.size != layer.n_neurons or \
                 not len(keys) or np.any(keys[pos] != want):

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from snncompiler.errors import ArtifactError
-from snncompiler.tables import expand_ranges
+from snncompiler.ir.tables import expand_ranges
 
 
 def weight_field(weight: np.ndarray, step: int) -> np.ndarray:

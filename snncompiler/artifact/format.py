@@ -8,7 +8,7 @@ and meanings, and the manifest each array's integer type (:mod:`snncompiler.arti
 Schema version 2 stores every array in the narrowest integer type that holds its values,
 synapse weights as the chip's weight field ``W / weight_step`` (``weight_step`` = the
 target's mixed-sign weight step, 2: the 8-bit field of mixed-sign mode) and the synapse
-offsets as runs of consecutive offsets (see :mod:`snncompiler.artifact.tables`). Version 1
+offsets as runs of consecutive offsets (see :mod:`snncompiler.artifact.tables_io`). Version 1
 (every array ``int64``) is refused with a message saying to recompile.
 """
 
@@ -79,7 +79,7 @@ class CompartmentDoc(_Strict):
 
 
 class LayerDoc(_Strict):
-    """One :class:`~snncompiler.qgraph.QuantizedLayer`; arrays in ``qgraph/``.
+    """One :class:`~snncompiler.ir.qgraph.QuantizedLayer`; arrays in ``qgraph/``.
 
     ``qgraph/layer{index:03d}_weight.npy`` (the weight field ``W / weight_step`` of
     :class:`QGraphDoc`, ``weight_shape``) and, when ``has_bias``,
@@ -179,7 +179,7 @@ class PlacementDoc(_Strict):
 
 
 class LayerInfoDoc(_Strict):
-    """A layer as the tables know it (:class:`~snncompiler.tables.LayerInfo`)."""
+    """A layer as the tables know it (:class:`~snncompiler.ir.tables.LayerInfo`)."""
 
     name: str
     neuron_name: str

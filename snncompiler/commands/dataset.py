@@ -11,6 +11,7 @@ from snncompiler.commands import add_format_option, print_json
 from snncompiler.dodging.dataset import (DEFAULT_N_PER_SET, LABEL_NAMES, SET_NAMES, load_set,
                                          synthesize_dataset)
 from snncompiler.errors import ConfigError
+from snncompiler.events.encode import event_frame
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -50,13 +51,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def event_frame(events: np.ndarray, width: int, height: int) -> np.ndarray:
-    """RGB image ``[height, width, 3]`` of events: ON red, OFF blue, both magenta, else white."""
-    on = np.zeros((height, width), bool)
-    off = np.zeros((height, width), bool)
-    on[events["y"][events["p"] == 1], events["x"][events["p"] == 1]] = True
-    off[events["y"][events["p"] == 0], events["x"][events["p"] == 0]] = True
-    image = np.ones((height, width, 3))
+def frame_colours(frame: np.ndarray) -> np.ndarray:
+    """RGB image ``[H, W, 3]`` of an event frame ``[2, H, W]`` (:func:`snncompiler.events.event_frame`):
+    pixels with ON events red, OFF blue, both magenta, none white."""
+    off, on = frame[0] > 0, frame[1] > 0
+    image = np.ones((*frame.shape[1:], 3))
     image[on] = (0.85, 0.1, 0.1)
     image[off] = (0.1, 0.2, 0.85)
     image[on & off] = (0.6, 0.1, 0.6)
@@ -81,7 +80,7 @@ def draw_examples(data_dir: Path, sets: tuple[str, ...], n_columns: int = 4) -> 
                 ax.axis("off")
                 continue
             stream = samples.stream(col)
-            ax.imshow(event_frame(stream.events, stream.width, stream.height))
+            ax.imshow(frame_colours(event_frame(stream)))
             ax.set_title(f"from {LABEL_NAMES[samples.labels[col]]}, {len(stream)} ev",
                          fontsize=8)
             if col == 0:

@@ -19,9 +19,9 @@ import numpy as np
 
 from snncompiler.artifact import Build, load
 from snncompiler.commands import add_format_option, print_json
-from snncompiler.commands.simulate import read_input, run_input
 from snncompiler.errors import ConfigError
 from snncompiler.sim.compare import agreement, first_divergence
+from snncompiler.sim.inputs import read_input, run_input
 from snncompiler.sim.quantized import simulate_quantized, with_drain
 from snncompiler.sim.reference import load_program
 

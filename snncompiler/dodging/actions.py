@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from snncompiler.errors import ConfigError, SimulationInputError
+from snncompiler.sim.compare import decide
 
 ALPHA = 2.0
 #: Class index -> where the object comes from.
@@ -67,13 +68,6 @@ def _check_counts(counts: np.ndarray) -> np.ndarray:
     if (counts < 0).any():
         raise SimulationInputError("output spike counts must not be negative")
     return counts
-
-
-def decide(counts: np.ndarray) -> np.ndarray:
-    """Approach class per sample ``[...]``: argmax of ``counts[..., 2]``, -1 on a tie."""
-    counts = _check_counts(counts)
-    winner = np.argmax(counts, axis=-1)
-    return np.where(counts[..., 0] == counts[..., 1], -1, winner)
 
 
 def dodge_speed(counts: np.ndarray, n_true: float, alpha: float = ALPHA) -> np.ndarray:

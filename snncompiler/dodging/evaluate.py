@@ -29,11 +29,11 @@ from torch import nn
 
 from snncompiler.artifact import Build, load
 
-from snncompiler.dodging.actions import decide
 from snncompiler.dodging.dataset import SAMPLE_MS, SampleSet, load_set, synthesize_set, window_spikes
+from snncompiler.sim.compare import decide
 from snncompiler.dodging.train import count_spiking_layers, output_counts
 from snncompiler.errors import ConfigError
-from snncompiler.event_map import input_address
+from snncompiler.ir.event_map import input_address
 from snncompiler.events.kep import extract_key_events
 from snncompiler.frontends.model_files import load_model
 from snncompiler.parallel import ordered_map

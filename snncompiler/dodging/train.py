@@ -37,7 +37,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from snncompiler.dodging.actions import decide, desired_counts
+from snncompiler.dodging.actions import desired_counts
+from snncompiler.sim.compare import decide
 from snncompiler.dodging.dataset import SampleSet, load_set, window_spikes
 from snncompiler.dodging.loss import spike_count_loss
 from snncompiler.errors import ConfigError

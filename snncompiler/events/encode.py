@@ -3,7 +3,7 @@
 **Address sequence.** Binned spikes ``[T, 2, H, W]`` (see
 :func:`snncompiler.events.prepare.bin_events`) become the word stream the embedded x86
 cores replay. Each spike ``(step, p, y, x)`` has the input address of paper Eq. 3,
-``A = 2 (x H + y) + p``; the build's :class:`~snncompiler.event_map.EventMap` sends ``A``
+``A = 2 (x H + y) + p``; the build's :class:`~snncompiler.ir.event_map.EventMap` sends ``A``
 to its ``(chip, core, axon)`` targets. The sequence is, for each step in order, the words
 of that step's spikes (by increasing address, each address's targets in event-map order)
 followed by one :data:`TIME_FLAG`. Words are int64:
@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from snncompiler.errors import ArtifactError, EventDataError
-from snncompiler.event_map import EventMap, input_address
+from snncompiler.ir.event_map import EventMap, input_address
 from snncompiler.events.prepare import DEFAULT_STEP_US, bin_events
 from snncompiler.events.types import EventStream
 

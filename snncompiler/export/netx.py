@@ -1,4 +1,4 @@
-r"""Write a :class:`~snncompiler.qgraph.QuantizedGraph` in the HDF5 layout lava-dl's netx reads.
+r"""Write a :class:`~snncompiler.ir.qgraph.QuantizedGraph` in the HDF5 layout lava-dl's netx reads.
 
 The layout (lava-dl ``netx/README.md`` and the reader ``netx/hdf5.py`` with ``NetDict`` in
 ``netx/utils.py``)::
@@ -45,7 +45,7 @@ import h5py
 import numpy as np
 
 from snncompiler.errors import ExportError
-from snncompiler.qgraph import QuantizedGraph, QuantizedLayer
+from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
 from snncompiler.quant import synaptic_weight
 
 #: netx/hdf5.py: ``'bias_exp': 6`` for CUBA neurons.

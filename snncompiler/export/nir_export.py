@@ -1,4 +1,4 @@
-r"""Write our :class:`~snncompiler.ir.Graph` as a NIR graph that ``nir.read`` and our own
+r"""Write our :class:`~snncompiler.ir.graph.Graph` as a NIR graph that ``nir.read`` and our own
 :func:`~snncompiler.frontends.nir_import.read_nir` load back to the same graph.
 
 Each neuron is written in the forward-Euler convention our importer reads by default, with the
@@ -29,7 +29,7 @@ from pathlib import Path
 import nir
 import numpy as np
 
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.errors import UnsupportedLayerError
 from snncompiler.frontends.nir_import import DEFAULT_DT_S
 from snncompiler.frontends.nir_neurons import REFRACTORY_KEY

@@ -1,4 +1,4 @@
-"""Frontends: torch modules and model files into the IR (:mod:`snncompiler.ir`).
+"""Frontends: torch modules and model files into the IR (:mod:`snncompiler.ir.graph`).
 
 * :func:`trace` (torch.fx, :mod:`.torch_fx`), with converters registered by type in
   :mod:`.converters` (``@converts(nn.Conv2d)``);

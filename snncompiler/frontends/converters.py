@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.nn import CubaLIF
 
 BIAS_FIX = ("build it with bias=False and give the bias to snncompiler.nn.CubaLIF(bias_shape=...), "

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.errors import ModelFormatError, UnsupportedLayerError
 from snncompiler.frontends.converters import BIAS_FIX, FLATTEN_FIX
 from snncompiler.frontends.torch_fx import INPUT_NAME

@@ -1,4 +1,4 @@
-"""Read the model files a user hands over, safely, into an :class:`~snncompiler.ir.Graph`.
+"""Read the model files a user hands over, safely, into an :class:`~snncompiler.ir.graph.Graph`.
 
 Formats, chosen by what the file is:
 
@@ -38,8 +38,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from snncompiler import ir
 from snncompiler.architecture import Architecture
+from snncompiler.ir import graph as ir
 from snncompiler.errors import ModelFormatError
 from snncompiler.frontends.torch_fx import trace
 

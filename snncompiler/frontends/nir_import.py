@@ -1,4 +1,4 @@
-r"""Read a NIR graph (``.nir``, package ``nir``) into our :class:`~snncompiler.ir.Graph`.
+r"""Read a NIR graph (``.nir``, package ``nir``) into our :class:`~snncompiler.ir.graph.Graph`.
 
 NIR describes neurons in continuous time; our graph (and Loihi) steps in discrete time with one
 step of ``dt`` seconds. Each neuron state :math:`x` with time constant :math:`\tau` becomes
@@ -77,7 +77,7 @@ import networkx as nx
 import nir
 import numpy as np
 
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.errors import ConfigError, ModelFormatError, UnsupportedLayerError
 from snncompiler.frontends.nir_neurons import (ApproximationWarning, Context, Unsupported, as_float_array,
                                                collapse, neuron_node)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import nir
 import numpy as np
 
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.target import Registers
 
 #: Neuron-node metadata key for Loihi's refractDelay (our own extension of NIR).

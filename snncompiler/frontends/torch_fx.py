@@ -1,4 +1,4 @@
-"""Trace a torch module into an :class:`~snncompiler.ir.Graph` with torch.fx.
+"""Trace a torch module into an :class:`~snncompiler.ir.graph.Graph` with torch.fx.
 
 The tracer keeps as leaves every module with a registered converter (see
 :mod:`snncompiler.frontends.converters`; ``snncompiler.nn.CubaLIF``, whose forward loops over
@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import fx, nn
 
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.errors import GraphError, UnsupportedLayerError
 from snncompiler.frontends.converters import FLATTEN_FIX, SKIP, Rejected, find_converter, type_name
 

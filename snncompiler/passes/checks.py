@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from snncompiler.costs import SynapseFormat
 from snncompiler.errors import TableCheckError
-from snncompiler.passes.layout import SynapseFormat
-from snncompiler.passes.partition import ADDITIVE, Partitioning
-from snncompiler.qgraph import QuantizedGraph
-from snncompiler.tables import CoreTables, Tables
+from snncompiler.ir.partitioning import ADDITIVE, Partitioning
+from snncompiler.ir.qgraph import QuantizedGraph
+from snncompiler.ir.tables import CoreTables, Tables
 from snncompiler.target import Target
 
 

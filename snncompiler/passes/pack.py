@@ -9,10 +9,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from snncompiler.passes.tiling import ADDITIVE
+from snncompiler.ir.partitioning import ADDITIVE
 
 if TYPE_CHECKING:
-    from snncompiler.passes.partition import LayerPartition, Piece
+    from snncompiler.ir.partitioning import LayerPartition, Piece
 
 
 def pack_pieces(usage: np.ndarray, profile: np.ndarray, threshold: np.ndarray,

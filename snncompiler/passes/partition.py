@@ -1,4 +1,4 @@
-r"""The partition stage: :class:`~snncompiler.qgraph.QuantizedGraph` -> :class:`Partitioning`.
+r"""The partition stage: :class:`~snncompiler.ir.qgraph.QuantizedGraph` -> :class:`Partitioning`.
 
 1. Tile every layer (:mod:`snncompiler.passes.tiling`), last layer first, so each layer knows
    how its consumers are cut and hence the output axons each of its neurons needs (one per
@@ -23,106 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snncompiler.passes.layout import AxonLayout, Tiling, grid_shape
+from snncompiler.ir.partitioning import (ADDITIVE, RESOURCES, CoreUsage, LayerPartition, LowerBound,
+                                         Partitioning, Piece, Tiling)
+from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
+from snncompiler.passes.layout import grid_shape
 from snncompiler.passes.pack import pack_pieces, piece_traffic
-from snncompiler.passes.tiling import (ADDITIVE, RESOURCES, TilingChoice, TilingEvaluator, choose_tiling,
-                                       core_limits, layer_layout)
-from snncompiler.qgraph import QuantizedGraph, QuantizedLayer
+from snncompiler.passes.tiling import TilingChoice, TilingEvaluator, choose_tiling, core_limits, layer_layout
 from snncompiler.target import Target
-
-__all__ = ["ADDITIVE", "RESOURCES", "CoreUsage", "LayerPartition", "LowerBound", "PartitionOptions",
-           "Partitioning", "Piece", "core_limits", "lower_bound", "pack_pieces", "partition",
-           "piece_traffic"]
-
-@dataclass(frozen=True)
-class Piece:
-    """One tile of one layer, placed whole on one core.
-
-    ``channels``/``rows``/``cols`` are half-open ranges of the layer's output grid (a dense
-    layer: ``channels`` is the neuron range, rows and cols ``(0, 1)``). ``usage`` holds the
-    :data:`ADDITIVE` resources it takes; ``binding`` the resource it fills most.
-    """
-
-    piece_id: int
-    layer: str
-    layer_index: int
-    tile: int
-    channels: tuple[int, int]
-    rows: tuple[int, int]
-    cols: tuple[int, int]
-    usage: tuple[int, ...]
-    profile: tuple[int, int, int, int]
-    binding: str
-
-    @property
-    def n_compartments(self) -> int:
-        return self.usage[0]
-
-    def describe(self, kind: str) -> str:
-        """Human-readable tile, e.g. ``ch 0:16 rows 0:8 cols 0:32`` or ``neurons 0:52``."""
-        if kind == "dense":
-            return f"neurons {self.channels[0]}:{self.channels[1]}"
-        (c0, c1), (r0, r1), (q0, q1) = self.channels, self.rows, self.cols
-        return f"ch {c0}:{c1} rows {r0}:{r1} cols {q0}:{q1}"
-
-
-@dataclass(frozen=True, eq=False)
-class LayerPartition:
-    """How one layer is cut: its tiling, axon layout, pieces and binding constraint."""
-
-    name: str
-    kind: str
-    source: str
-    tiling: Tiling
-    layout: AxonLayout
-    pieces: tuple[int, ...]
-    binding: str
-    fanout: np.ndarray
-    """Output axons each of the layer's neurons needs (into all its consumers)."""
-
-
-@dataclass(frozen=True)
-class CoreUsage:
-    """One (virtual) core: its pieces, in compartment order, and ``(used, limit)`` per resource."""
-
-    index: int
-    pieces: tuple[int, ...]
-    usage: dict[str, tuple[int, int]]
-
-
-@dataclass(frozen=True)
-class LowerBound:
-    """Per resource: ``(total, per-core limit, cores needed)``; ``cores`` is their max."""
-
-    per_resource: dict[str, tuple[int, int, int]]
-    cores: int
-    binding: str
-
-
-@dataclass(frozen=True, eq=False)
-class Partitioning:
-    """The partition stage's result: layer pieces packed onto virtual cores ``0..n-1``."""
-
-    target_name: str
-    limits: dict[str, int]
-    layers: tuple[LayerPartition, ...]
-    pieces: tuple[Piece, ...]
-    cores: tuple[CoreUsage, ...]
-    lower_bound: LowerBound
-
-    @property
-    def n_cores(self) -> int:
-        return len(self.cores)
-
-    def piece_core(self) -> np.ndarray:
-        """Virtual core of every piece."""
-        out = np.full(len(self.pieces), -1, dtype=np.int64)
-        for core in self.cores:
-            out[list(core.pieces)] = core.index
-        return out
-
-    def layer(self, name: str) -> LayerPartition:
-        return next(lp for lp in self.layers if lp.name == name)
 
 
 @dataclass(frozen=True)

@@ -26,10 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snncompiler.passes.layout import AxonLayout, SynapseFormat, Tiling, build_layout, lex_groups
-from snncompiler.qgraph import QuantizedLayer
-from snncompiler.tables import FORMAT_DENSE, FORMAT_SPARSE
-from snncompiler.tables import expand_ranges
+from snncompiler.costs import SynapseFormat
+from snncompiler.ir.partitioning import AxonLayout, Tiling
+from snncompiler.ir.qgraph import QuantizedLayer
+from snncompiler.ir.tables import FORMAT_DENSE, FORMAT_SPARSE, expand_ranges
+from snncompiler.passes.layout import build_layout, lex_groups
 
 
 def _dim_signatures(size_in: int, lo: int, hi: int, kernel: int, stride: int, pad: int,

@@ -1,4 +1,4 @@
-"""The quantize stage: :class:`~snncompiler.ir.Graph` -> :class:`~snncompiler.qgraph.QuantizedGraph`.
+"""The quantize stage: :class:`~snncompiler.ir.graph.Graph` -> :class:`~snncompiler.ir.qgraph.QuantizedGraph`.
 
 Per layer, before any partitioning (so every core holding part of a layer uses the same
 scale), DESIGN section 4:
@@ -31,9 +31,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from snncompiler import ir
+from snncompiler.ir import graph as ir
 from snncompiler.errors import QuantizationError
-from snncompiler.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
+from snncompiler.ir.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
 from snncompiler.target import Registers, Target
 
 

@@ -1,4 +1,4 @@
-"""The table-building stage: :class:`~snncompiler.passes.place.Placement` -> :class:`~snncompiler.tables.Tables`.
+"""The table-building stage: :class:`~snncompiler.passes.place.Placement` -> :class:`~snncompiler.ir.tables.Tables`.
 
 Per placed core, its pieces are stacked in order: piece ``k``'s compartments, input axons
 and synapse lists follow those of pieces ``0..k-1``. A list copy's offsets are its pattern's
@@ -6,7 +6,7 @@ offsets plus the window shift plus the piece's first compartment, so an axon's
 ``base + offset`` is a compartment index of the core. Output axons point, for every
 ``(source neuron, consumer tile)`` entry of a layer's layout, at the consumer core's axon.
 
-Semantics of the result: :mod:`snncompiler.tables`.
+Semantics of the result: :mod:`snncompiler.ir.tables`.
 """
 
 from __future__ import annotations
@@ -15,13 +15,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snncompiler.passes.layout import SynapseFormat, grid_shape
-from snncompiler.passes.partition import LayerPartition
+from snncompiler.costs import SynapseFormat
+from snncompiler.ir.partitioning import LayerPartition
+from snncompiler.ir.placement import Placement
+from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
+from snncompiler.ir.tables import (CompartmentTable, CoreTables, InputAxonTable, LayerInfo,
+                                   NeuronAddresses, Routes, SynapseTable, Tables, core_key,
+                                   event_map_of)
+from snncompiler.passes.layout import grid_shape
 from snncompiler.passes.patterns import conv_synapses, dense_synapses
-from snncompiler.passes.place import Placement, tile_pieces
-from snncompiler.qgraph import QuantizedGraph, QuantizedLayer
-from snncompiler.tables import (CompartmentTable, CoreTables, InputAxonTable, LayerInfo,
-                                NeuronAddresses, Routes, SynapseTable, Tables, event_map_of)
+from snncompiler.passes.place import tile_pieces
 from snncompiler.target import Target
 
 
@@ -183,8 +186,8 @@ def _with_output_axons(qgraph, placement, slots, addresses, cores) -> list[CoreT
         cols.append((addr.chip[pre], addr.core[pre], addr.compartment[pre], chip, core, axon))
     src_chip, src_core, src_comp, chip, core, axon = (np.concatenate(c).astype(np.int64) for c in zip(*cols))
     cores = sorted(cores, key=lambda x: (x[0], x[1]))
-    keys = np.array([(a << 32) + b for a, b, *_ in cores], dtype=np.int64)
-    pos = np.searchsorted(keys, (src_chip << 32) + src_core)
+    keys = core_key(np.array([c[0] for c in cores], np.int64), np.array([c[1] for c in cores], np.int64))
+    pos = np.searchsorted(keys, core_key(src_chip, src_core))
     order = np.lexsort((src_comp, pos))
     pos, src_comp, chip, core, axon = pos[order], src_comp[order], chip[order], core[order], axon[order]
     bounds = np.searchsorted(pos, np.arange(len(cores) + 1))

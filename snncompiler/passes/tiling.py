@@ -20,19 +20,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from snncompiler.costs import SynapseFormat
 from snncompiler.errors import ResourceLimitError
-from snncompiler.passes.layout import AxonLayout, SynapseFormat, Tiling, even_edges, grid_shape
+from snncompiler.ir.partitioning import ADDITIVE, AxonLayout, Tiling, even_edges
+from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
+from snncompiler.passes.layout import grid_shape
 from snncompiler.passes.patterns import conv_layout, dense_layout
-from snncompiler.qgraph import QuantizedGraph, QuantizedLayer
 from snncompiler.target import Target
 
-#: Additive per-core resources, in this order in usage arrays.
-ADDITIVE = ("compartments", "input_axons", "output_axons", "synapse_words")
 #: Score charged per tile, so that of two equally full tilings the one with fewer, fuller
 #: tiles wins.
 _TILE_COST = 1e-3
-#: Every per-core resource checked.
-RESOURCES = ADDITIVE + ("compartment_profiles", "threshold_profiles")
 
 
 def core_limits(target: Target) -> dict[str, int]:

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from snncompiler.event_map import input_address
+from snncompiler.ir.event_map import input_address
 from snncompiler.events.prepare import resize_events
 from snncompiler.events.types import EVENT_DTYPE, EventStream
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from snncompiler.dodging.actions import window_actions
 from snncompiler.errors import ConfigError
-from snncompiler.event_map import input_address
+from snncompiler.ir.event_map import input_address
 from snncompiler.events.kep import extract_key_events
 from snncompiler.events.types import EVENT_DTYPE, EventStream
 from snncompiler.runtime.assemble import Step

@@ -71,12 +71,17 @@ def first_divergence(expected: dict[str, np.ndarray], got: dict[str, np.ndarray]
     return Divergence(step, name, sample, neuron, want_value, got_value, **place)
 
 
-def decide(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Decoded class per sample of output counts ``[B, C]`` and whether it was a tie."""
+def decide(counts: np.ndarray) -> np.ndarray:
+    """Decoded class per sample of output spike counts ``[..., C]``: the channel with most spikes.
+
+    Tie rule: when two or more channels share the largest count (all-zero counts included)
+    there is no decision and the class is ``-1``; an evaluation counts it as wrong and the
+    dodging action (paper Eq. 21) stays put.
+    """
     counts = np.asarray(counts)
-    decision = np.argmax(counts, axis=1)
-    ties = (counts == counts.max(axis=1, keepdims=True)).sum(axis=1) > 1
-    return decision, ties
+    winner = np.argmax(counts, axis=-1)
+    tie = (counts == counts.max(axis=-1, keepdims=True)).sum(axis=-1) > 1
+    return np.where(tie, -1, winner)
 
 
 def agreement(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -93,8 +98,7 @@ def agreement(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, A
     count_a = a[out].sum(axis=0, dtype=np.int64)
     count_b = b[out].sum(axis=0, dtype=np.int64)
     diff = np.abs(count_a - count_b)
-    dec_a, _ = decide(count_a)
-    dec_b, _ = decide(count_b)
+    dec_a, dec_b = decide(count_a), decide(count_b)
     return {"layers": layers, "output": out, "output_count_diff_max": int(diff.max(initial=0)),
             "output_count_diff_mean": float(diff.mean()) if diff.size else 0.0,
             "decision_agreement": float(np.mean(dec_a == dec_b)),

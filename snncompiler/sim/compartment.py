@@ -22,7 +22,7 @@ import numpy as np
 
 from snncompiler.quant import (bias_value, clip_voltage, current_multiplier, rtz_decay,
                                threshold_value, voltage_multiplier, wrap_signed)
-from snncompiler.qgraph import CompartmentParams
+from snncompiler.ir.qgraph import CompartmentParams
 from snncompiler.target import Registers
 
 

@@ -1,4 +1,4 @@
-"""The quantized-graph simulator: runs a :class:`~snncompiler.qgraph.QuantizedGraph` on integer
+"""The quantized-graph simulator: runs a :class:`~snncompiler.ir.qgraph.QuantizedGraph` on integer
 input spikes with exactly Loihi 1's arithmetic, vectorized over batch and neurons.
 
 It works layer by layer over the whole run (the graph is a feed-forward chain): the synaptic
@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from snncompiler.errors import SimulationInputError
-from snncompiler.qgraph import QuantizedGraph, QuantizedLayer
+from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
 from snncompiler.quant import synaptic_weight, wrap_signed
 from snncompiler.sim.compartment import CompartmentConstants, compartment_step
 from snncompiler.target import Target

@@ -1,4 +1,4 @@
-r"""The reference simulator: executes the emitted :class:`~snncompiler.tables.Tables`, event by event.
+r"""The reference simulator: executes the emitted :class:`~snncompiler.ir.tables.Tables`, event by event.
 
 It is the chip's stand-in. It never reads the graph the tables came from: input spikes (or
 event addresses) go through ``Tables.input_routes`` (or ``Tables.event_map``) to input axons,
@@ -23,7 +23,7 @@ from snncompiler.errors import ArtifactError, SimulationInputError
 from snncompiler.sim.quantized import check_input_spikes
 from snncompiler.sim.reference_flat import FlatNetwork, global_axons, offsets, flatten
 from snncompiler.sim.reference_kernel import COUNTER_NAMES, run_sample
-from snncompiler.tables import Routes, Tables
+from snncompiler.ir.tables import Routes, Tables
 from snncompiler.target import Target
 
 

@@ -31,7 +31,7 @@ from snncompiler.sim.reference_kernel import (AXON_BASE, AXON_FIRST_HI, AXON_RUN
                                               SEG_BIAS, SEG_CORE, SEG_FIRST, SEG_MULT_U,
                                               SEG_MULT_V, SEG_REFRACT, SEG_SIZE, SEG_THRESHOLD,
                                               SEG_VMAX, SEG_VMIN)
-from snncompiler.tables import Tables
+from snncompiler.ir.tables import Tables
 from snncompiler.target import Target
 
 #: The flat arrays the kernel reads: ``axon_table`` (columns ``AXON_*`` of

@@ -21,7 +21,7 @@ import numpy as np
 
 from snncompiler.artifact.format import (
     CoreDoc, LayerPlacementDoc, PieceDoc, PlacementDoc, ResourceUse)
-from snncompiler.passes.partition import Partitioning
+from snncompiler.ir.partitioning import Partitioning
 from snncompiler.target import Target
 
 

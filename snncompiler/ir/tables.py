@@ -43,39 +43,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snncompiler.event_map import EventMap, address_to_neuron, neuron_to_address
+from snncompiler.ir.event_map import EventMap, address_to_neuron, neuron_to_address
 
-_CORE_KEY = 1 << 32
+
+#: ``core_key(chip, core) = chip * CORE_KEY_STRIDE + core``: above every core id.
+CORE_KEY_STRIDE = 1 << 32
+
+
+def core_key(chip: np.ndarray | int, core: np.ndarray | int) -> np.ndarray:
+    """One int64 per ``(chip, core)`` pair, ordered like the pairs: ``chip 2^32 + core``."""
+    return np.asarray(chip, np.int64) * CORE_KEY_STRIDE + np.asarray(core, np.int64)
+
 
 #: Storage formats of a synapse list (``SynapseTable.storage``).
 FORMAT_DENSE = 0
 """Every run covers one consecutive range of offsets: no per-synapse index bits."""
 FORMAT_SPARSE = 1
 """Every run stores each synapse's index: ``synapse_index_bits`` more per synapse."""
-
-
-def run_words(n_synapses: np.ndarray, bits_per_synapse: int, header_bits: int,
-              word_bits: int) -> np.ndarray:
-    r"""Words one run of ``n`` synapses costs: :math:`\lceil (n b + h) / w \rceil`.
-
-    ``b = weight_bits + delay_bits + tag_bits (+ index_bits when sparse)``, ``h`` the run
-    header bits, ``w`` the synapse word width. Zero synapses cost nothing (no run).
-    """
-    n = np.asarray(n_synapses, dtype=np.int64)
-    words = -(-(n * bits_per_synapse + header_bits) // word_bits)
-    return np.where(n > 0, words, 0)
-
-
-def list_words(n_synapses: np.ndarray, run_max: int, bits_per_synapse: int, header_bits: int,
-               word_bits: int) -> np.ndarray:
-    r"""Words of a run sequence of ``n`` synapses cut into runs of at most ``run_max``.
-
-    .. math:: \lfloor n / R \rfloor \lceil (R b + h)/w \rceil + \lceil (r b + h)/w \rceil,
-              \quad r = n \bmod R
-    """
-    n = np.asarray(n_synapses, dtype=np.int64)
-    full = run_words(np.int64(run_max), bits_per_synapse, header_bits, word_bits)
-    return (n // run_max) * full + run_words(n % run_max, bits_per_synapse, header_bits, word_bits)
 
 
 @dataclass(frozen=True, eq=False)
@@ -294,41 +278,14 @@ class Tables:
         """``(chip_id, core_id) -> position in cores``."""
         return {(c.chip_id, c.core_id): i for i, c in enumerate(self.cores)}
 
+    def core_keys(self) -> np.ndarray:
+        """:func:`core_key` of every core, in ``cores`` order (ascending)."""
+        return core_key(np.array([c.chip_id for c in self.cores], np.int64),
+                        np.array([c.core_id for c in self.cores], np.int64))
+
     def core_positions(self, chip: np.ndarray, core: np.ndarray) -> np.ndarray:
         """Positions in ``cores`` of ``(chip, core)`` pairs (vectorized; pairs must exist)."""
-        keys = np.array([c.chip_id for c in self.cores], np.int64) * _CORE_KEY + \
-            np.array([c.core_id for c in self.cores], np.int64)
-        want = np.asarray(chip, np.int64) * _CORE_KEY + np.asarray(core, np.int64)
-        return np.searchsorted(keys, want)
-
-    def source_routes(self, layer_name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Every route leaving the source of ``layer_name``: ``(pre, chip, core, axon)``.
-
-        ``pre`` is the source neuron's flat index (an input neuron when the layer reads the
-        network input).
-        """
-        layer = self.layers[self.layer_index(layer_name)]
-        if layer.source == self.input_name:
-            r = self.input_routes
-            return r.sources(), r.chip, r.core, r.axon
-        pre_all, chip_all, core_all, axon_all = [], [], [], []
-        src_idx = self.layer_index(layer.source)
-        for tab in self.cores:
-            mine = np.flatnonzero(tab.compartments.layer == src_idx)
-            if mine.size == 0:
-                continue
-            out = tab.output_axons
-            counts = out.ptr[mine + 1] - out.ptr[mine]
-            entry = expand_ranges(out.ptr[mine], counts)
-            pre_all.append(np.repeat(tab.compartments.neuron[mine], counts))
-            chip_all.append(out.chip[entry])
-            core_all.append(out.core[entry])
-            axon_all.append(out.axon[entry])
-        if not pre_all:
-            empty = np.zeros(0, np.int64)
-            return empty, empty, empty, empty
-        return (np.concatenate(pre_all), np.concatenate(chip_all), np.concatenate(core_all),
-                np.concatenate(axon_all))
+        return np.searchsorted(self.core_keys(), core_key(chip, core))
 
 
 def event_map_of(input_shape: tuple[int, ...], routes: Routes) -> EventMap | None:
@@ -356,52 +313,3 @@ def expand_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     ends = np.cumsum(counts)
     first = np.repeat(np.asarray(starts, np.int64) - (ends - counts), counts)
     return first + np.arange(total, dtype=np.int64)
-
-
-def connections_from_tables(tables: Tables, layer_name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every synapse into a layer, rebuilt from the tables alone, as ``(pre, post, weight)``.
-
-    Follows every route leaving the layer's source to its input axon, that axon's list and
-    base, and each synapse's target compartment; keeps the targets that belong to the layer
-    (by the cores' compartment tables) and sums the mantissas per ``(pre, post)``. Zero sums
-    are dropped and the result is sorted by ``(pre, post)``: the same form as
-    :func:`snncompiler.qgraph.connections`, so a wrong route, base, offset or weight shows
-    up as a difference.
-    """
-    layer_id = tables.layer_index(layer_name)
-    layer = tables.layers[layer_id]
-    pre, chip, core, axon = tables.source_routes(layer_name)
-    core_pos = tables.core_positions(chip, core)
-    pres, posts, weights = [], [], []
-    for pos in np.unique(core_pos):
-        tab = tables.cores[pos]
-        sel = core_pos == pos
-        lists = tab.input_axons.list[axon[sel]]
-        bases = tab.input_axons.base[axon[sel]]
-        syn = tab.synapses
-        counts = syn.ptr[lists + 1] - syn.ptr[lists]
-        entry = expand_ranges(syn.ptr[lists], counts)
-        target = np.repeat(bases, counts) + syn.offset[entry]
-        mine = tab.compartments.layer[target] == layer_id
-        posts.append(tab.compartments.neuron[target[mine]])
-        pres.append(np.repeat(pre[sel], counts)[mine])
-        weights.append(syn.weight[entry][mine])
-    if not pres:
-        empty = np.zeros(0, np.int64)
-        return empty, empty, empty
-    pre_all, post_all, weight_all = (np.concatenate(x).astype(np.int64) for x in (pres, posts, weights))
-    key = pre_all * layer.n_neurons + post_all
-    uniq, inverse = np.unique(key, return_inverse=True)
-    summed = np.bincount(inverse.ravel(), weight_all, uniq.size).astype(np.int64)
-    keep = summed != 0
-    return uniq[keep] // layer.n_neurons, uniq[keep] % layer.n_neurons, summed[keep]
-
-
-def weights_from_tables(tables: Tables, layer_name: str) -> np.ndarray:
-    """A layer's dense ``(n_neurons, n_inputs)`` integer weight matrix rebuilt from the tables
-    (see :func:`connections_from_tables`); compare with :func:`snncompiler.qgraph.dense_matrix`."""
-    layer = tables.layers[tables.layer_index(layer_name)]
-    pre, post, weight = connections_from_tables(tables, layer_name)
-    matrix = np.zeros((layer.n_neurons, layer.n_inputs), dtype=np.int64)
-    matrix[post, pre] = weight
-    return matrix

@@ -1,6 +1,6 @@
 """The quantized graph: every layer's synapses and compartments as Loihi integers.
 
-The quantize stage (:mod:`snncompiler.passes.quantize`) turns a :class:`~snncompiler.ir.Graph`
+The quantize stage (:mod:`snncompiler.passes.quantize`) turns a :class:`~snncompiler.ir.graph.Graph`
 into a :class:`QuantizedGraph`; every later stage (partition, place, emit, the quantized-graph
 simulator) reads only this. Pooling is expressed as a grouped (per-channel) convolution with
 uniform weights, so there are two layer kinds: ``conv`` and ``dense``.

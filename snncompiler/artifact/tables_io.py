@@ -1,6 +1,6 @@
 """The emitted tables in a build: ``tables.json`` plus concatenated per-core arrays.
 
-Each per-core array of :class:`~snncompiler.tables.CoreTables` is stored once for all cores,
+Each per-core array of :class:`~snncompiler.ir.tables.CoreTables` is stored once for all cores,
 concatenated in core order, as ``cores/<table>_<field>.npy`` (``cores/synapses_weight.npy``);
 ``tables.json`` gives each core's counts, so core ``k``'s slice of an array whose count is
 ``n`` starts at ``sum(n of cores < k)``. The file count does not grow with the core count.
@@ -14,7 +14,7 @@ Stored encoded, all exactly invertible (:mod:`snncompiler.artifact.encoding`):
   ``cores/synapses_offset_{start,length}.npy`` (a dense run costs two numbers, not 64);
 * the input routes: with an event map (a ``(2, H, W)`` input) only the event map
   ``event_map/{counts,chip,core,axon}.npy`` is stored and the routes by input neuron are
-  its re-indexing (:func:`~snncompiler.tables.routes_of`); else
+  its re-indexing (:func:`~snncompiler.ir.tables.routes_of`); else
   ``input_routes/{counts,chip,core,axon}.npy``.
 
 Global tables: ``addresses/{chip,core,compartment}.npy`` (the neuron address table, layers
@@ -32,8 +32,8 @@ from snncompiler.artifact.encoding import (
 from snncompiler.artifact.format import CoreCountsDoc, LayerInfoDoc, TablesDoc
 from snncompiler.artifact.io import DirectoryReader, DirectoryWriter
 from snncompiler.errors import ArtifactError
-from snncompiler.event_map import EventMap
-from snncompiler.tables import (
+from snncompiler.ir.event_map import EventMap
+from snncompiler.ir.tables import (
     CompartmentTable, CoreTables, InputAxonTable, LayerInfo, NeuronAddresses, Routes,
     SynapseTable, Tables, routes_of)
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snncompiler.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
+from snncompiler.ir.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
 
 #: Paper Table 3 on Loihi's 12-bit decays: decayU = 1023, decayV = 128.
 DECAY_U, DECAY_V = 1023, 128

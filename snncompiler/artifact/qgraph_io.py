@@ -14,7 +14,7 @@ from snncompiler.artifact.format import CompartmentDoc, LayerDoc, QGraphDoc
 from snncompiler.artifact.encoding import check_weight_step, weight_field
 from snncompiler.artifact.io import DirectoryReader, DirectoryWriter
 from snncompiler.errors import ArtifactError
-from snncompiler.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
+from snncompiler.ir.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
 
 QGRAPH_NAME = "qgraph.json"
 

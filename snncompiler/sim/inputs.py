@@ -1,0 +1,104 @@
+"""What ``snnc simulate`` and ``snnc verify`` feed a build: a spike raster or an event recording.
+
+A FILE is an integer spike raster (``.npy``, or ``.npz`` holding one array or a ``spikes``
+array; loaded with ``allow_pickle=False``) of shape ``[T, n_inputs]`` or ``[T, B, ...]``, or
+an event recording in any format :func:`snncompiler.events.read_events` reads. Events are
+resized to the network's input, binned at the build's ``time.step_us`` (optionally cut into
+windows of ``W`` ms, one sample each, and reduced to their key events) and sent through the
+build's event map as input addresses (paper Eq. 3). The build's drain steps are appended.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from snncompiler.artifact import Build
+from snncompiler.errors import SimulationInputError
+from snncompiler.ir.event_map import input_address
+from snncompiler.sim.quantized import with_drain
+from snncompiler.sim.reference import ReferenceProgram, ReferenceRun, simulate_addresses, simulate_tables
+
+RASTER_SUFFIXES = (".npy", ".npz")
+
+
+def _read_raster(path: Path) -> np.ndarray | None:
+    """The raster in ``path``, or None when it is an event file (an npz of event columns)."""
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise SimulationInputError(f"{path}: not a readable numpy file ({exc})") from None
+    if isinstance(data, np.ndarray):
+        return data
+    with data:
+        if "spikes" in data.files:
+            return data["spikes"]
+        if len(data.files) == 1:
+            return data[data.files[0]]
+        if {"t", "x", "y", "p"} <= set(data.files):
+            return None
+        raise SimulationInputError(f"{path} holds arrays {sorted(data.files)}",
+                                   ["store one array, or name the raster 'spikes'"])
+
+
+def _events_as_raster(path: Path, build: Build, window_ms: float | None, kep: bool) -> np.ndarray:
+    """Events of ``path`` resized and binned at the build's step: ``[T, B, 2, H, W]``, one
+    sample for the whole recording or one per window."""
+    from snncompiler.events import bin_events, cut_windows, extract_key_events, read_events, resize_events
+    shape = build.tables.input_shape
+    if len(shape) != 3 or shape[0] != 2:
+        raise SimulationInputError(f"the build's input {tuple(shape)} is not (2, H, W): it "
+                                   "takes no events", ["give a spike raster (.npy/.npz)"])
+    stream = resize_events(read_events(path), (shape[2], shape[1]))
+    step_us = build.manifest.recipe.time.step_us
+    t = stream.events["t"]
+    if window_ms is None:
+        n_steps = max(1, -(-(int(t[-1]) + 1 - int(t[0])) // step_us)) if len(t) else 1
+        windows = [(stream, int(t[0]) if len(t) else 0)]
+    else:
+        n_steps = int(round(window_ms * 1000)) // step_us
+        cut, _ = cut_windows(stream, window_ms, empty="keep")
+        windows = [(w.stream, w.start_us) for w in cut]
+        if not windows:
+            raise SimulationInputError(f"{path} is shorter than one window of {window_ms} ms")
+    if kep:
+        windows = [(extract_key_events(w, seed=i)[0] if len(w.events) else w, start)
+                   for i, (w, start) in enumerate(windows)]
+    return np.stack([bin_events(w, n_steps, step_us=step_us, start_us=start) for w, start in windows],
+                    axis=1)
+
+
+def read_input(path: str | Path, build: Build, window_ms: float | None = None,
+               kep: bool = False) -> tuple[np.ndarray, bool]:
+    """``(spikes [T + drain, B, ...] int64, from_events)`` for a build (module docstring)."""
+    path = Path(path)
+    if not path.is_file():
+        raise SimulationInputError(f"input file {path} does not exist")
+    raster = _read_raster(path) if path.suffix in RASTER_SUFFIXES else None
+    from_events = raster is None
+    if from_events:
+        raster = _events_as_raster(path, build, window_ms, kep)
+    elif window_ms is not None or kep:
+        raise SimulationInputError("--window-ms and --kep apply to event recordings, not to a spike raster")
+    if not np.issubdtype(raster.dtype, np.integer) and raster.dtype != bool:
+        raise SimulationInputError(f"{path}: a spike raster must hold integers, not {raster.dtype}")
+    if raster.ndim == 2:
+        raster = raster[:, None]
+    drain = build.manifest.recipe.time.drain_steps_for(len(build.tables.layers))
+    return with_drain(raster.astype(np.int64), drain), from_events
+
+
+def run_input(program: ReferenceProgram, spikes: np.ndarray, from_events: bool) -> ReferenceRun:
+    """Simulate ``spikes``: as input addresses through the event map when they came from
+    events, else through the input routes."""
+    if not from_events:
+        return simulate_tables(program, spikes)
+    _, height, _ = program.tables.input_shape
+    samples = []
+    for b in range(spikes.shape[1]):
+        step, p, y, x = np.nonzero(spikes[:, b])
+        samples.append((np.repeat(step, spikes[step, b, p, y, x]),
+                        np.repeat(input_address(x, y, p, height), spikes[step, b, p, y, x])))
+    return simulate_addresses(program, spikes.shape[0], samples)
