@@ -347,3 +347,10 @@ def test_run_replays_ros_bags_like_simulate(build, shared_data, capsys, name):
                             "--speed", 0)
     assert status == 0 and len(lines) - 1 == len(expected["output_counts"]) >= 20
     assert [w["counts"] for w in lines[:-1]] == expected["output_counts"]
+    # The topic named explicitly: the same; a topic the bag lacks: a clear error.
+    if name.startswith("davis"):
+        _, named = run_cli(capsys, build, "--source", shared_data / name, "--window-ms", 100,
+                           "--speed", 0, "--topic", "/dvs/events")
+        assert [w["counts"] for w in named[:-1]] == expected["output_counts"]
+        assert main(["run", str(build), "--source", str(shared_data / name), "--topic", "/nope"]) == 2
+        assert "has no event topic '/nope'" in capsys.readouterr().err

@@ -66,7 +66,7 @@ def _open_chassis(port: str, runtime: Runtime, window_ms: float) -> ChassisLink:
 
 def run(args: argparse.Namespace) -> int:
     runtime = Runtime(args.build, window_ms=args.window_ms, kep=args.kep)
-    source = open_source(args.source, speed=args.speed, tick_us=runtime.step_us)
+    source = open_source(args.source, speed=args.speed, tick_us=runtime.step_us, topic=args.topic)
     chassis = _open_chassis(args.serial, runtime, args.window_ms) if args.serial else None
     stop = threading.Event()
     timer = threading.Timer(args.duration_s or 0.0, stop.set)

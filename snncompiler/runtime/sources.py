@@ -206,8 +206,9 @@ class CameraSource:
                 time.sleep(0.0005)
 
 
-def open_source(spec: str, speed: float = 1.0, tick_us: int = 1000):
-    """``udp://HOST:PORT``, ``camera`` or ``camera:NAME``, or a recording's path."""
+def open_source(spec: str, speed: float = 1.0, tick_us: int = 1000, topic: str | None = None):
+    """``udp://HOST:PORT``, ``camera`` or ``camera:NAME``, or a recording's path (``topic``:
+    a ROS bag's event topic)."""
     if spec.startswith("udp://"):
         host, _, port = spec[len("udp://"):].rpartition(":")
         if not port.isdigit() or int(port) > 65_535:
@@ -215,4 +216,4 @@ def open_source(spec: str, speed: float = 1.0, tick_us: int = 1000):
         return UdpSource(host or "127.0.0.1", int(port))
     if spec == "camera" or spec.startswith("camera:"):
         return CameraSource(spec.partition(":")[2])
-    return RecordingSource(spec, speed=speed, tick_us=tick_us)
+    return RecordingSource(spec, speed=speed, tick_us=tick_us, topic=topic)
