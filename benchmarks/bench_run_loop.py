@@ -66,15 +66,16 @@ def decision_cost(build, path: Path, window_ms: float) -> tuple[np.ndarray, np.n
     steps and the action), fed synchronously through :class:`Runtime` (no threads, no pacing)."""
     runtime = Runtime(build, window_ms=window_ms)
     stream = RecordingSource(path, speed=0).stream
-    t = stream.events["t"]
-    ends = int(t[0]) + np.arange(1, 1 + (int(t[-1]) + 1 - int(t[0])) // int(window_ms * 1000)) * int(window_ms * 1000)
+    t, window_us, step_us = stream.events["t"], int(window_ms * 1000), runtime.step_us
+    n_windows = (int(t[-1]) + 1 - int(t[0])) // window_us
     wall, cpu, lo = [], [], 0
-    for end in ends:
-        hi = int(np.searchsorted(t, end - runtime.step_us))
-        runtime.feed(stream.events[lo:hi], stream.width, stream.height, clock_us=end - runtime.step_us)
+    for end in int(t[0]) + window_us * np.arange(1, n_windows + 1):
+        hi = int(np.searchsorted(t, end - step_us))
+        runtime.feed(stream.events[lo:hi], stream.width, stream.height, clock_us=end - step_us)
         lo, hi = hi, int(np.searchsorted(t, end))
         w0, c0 = time.perf_counter(), time.thread_time()
-        assert len(runtime.feed(stream.events[lo:hi], stream.width, stream.height, clock_us=end)) == 1
+        closed = runtime.feed(stream.events[lo:hi], stream.width, stream.height, clock_us=end)
+        assert len(closed) == 1
         wall.append(1000 * (time.perf_counter() - w0))
         cpu.append(1000 * (time.thread_time() - c0))
         lo = hi
