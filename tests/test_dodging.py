@@ -257,14 +257,15 @@ def test_train_cli_refuses_a_directory_without_manifest(tmp_path, capsys):
 
 
 SHIPPED = ROOT / "models" / "dodgenet.pt"
+SHIPPED_SCENARIO = "looming"
 
 
 @pytest.mark.skipif(not SHIPPED.is_file(), reason="models/dodgenet.pt not trained yet")
 def test_shipped_model_dodges_fresh_indoor_balls():
     model = dodgenet.build()
     model.load_state_dict(load_state_dict(SHIPPED))
-    # Seed 1000 is not the seed the model was trained on (0).
-    samples = synthesize_set("ball_indoor_normal", 8, seed=1000)
+    # Seed 1000 is not the seed the model was trained on (0); the scenario it was trained on.
+    samples = synthesize_set("ball_indoor_normal", 8, seed=1000, scenario=SHIPPED_SCENARIO)
     from snncompiler.dodging.train import output_counts
     counts = output_counts(model, samples, 100, batch=8)
     assert accuracy(counts, samples.labels) >= 7 / 8

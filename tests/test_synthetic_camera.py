@@ -80,8 +80,8 @@ def test_noise_grows_and_object_events_thin_as_light_falls():
     # Same scenes (same seeds) under 1200 and 15 lux: darker -> more noise, fewer object events.
     counts = {}
     for name in ("indoor_normal", "indoor_low"):
-        samples = [render_sample(np.random.default_rng(seed), "ball", 1, LIGHTINGS[name])
-                   for seed in range(6)]
+        samples = [render_sample(np.random.default_rng(seed), "ball", 1, LIGHTINGS[name],
+                                 scenario="looming") for seed in range(6)]
         counts[name] = (sum(s.n_object_events for s in samples),
                         sum(s.n_noise_events for s in samples))
     ratio = SENSOR.background_rate_hz(15.0) / SENSOR.background_rate_hz(1200.0)
@@ -90,9 +90,11 @@ def test_noise_grows_and_object_events_thin_as_light_falls():
 
 
 @pytest.mark.parametrize("kind", ["ball", "human"])
-def test_sample_is_valid_seeded_and_on_the_approach_side(kind):
-    a = render_sample(np.random.default_rng(11), kind, -1, LIGHTINGS["indoor_normal"])
-    b = render_sample(np.random.default_rng(11), kind, -1, LIGHTINGS["indoor_normal"])
+def test_looming_sample_is_valid_seeded_and_on_the_approach_side(kind):
+    a = render_sample(np.random.default_rng(11), kind, -1, LIGHTINGS["indoor_normal"],
+                      scenario="looming")
+    b = render_sample(np.random.default_rng(11), kind, -1, LIGHTINGS["indoor_normal"],
+                      scenario="looming")
     assert np.array_equal(a.stream.events, b.stream.events)
     ev = a.stream.events
     assert (a.stream.width, a.stream.height) == DAVIS346_SIZE
@@ -101,7 +103,8 @@ def test_sample_is_valid_seeded_and_on_the_approach_side(kind):
     assert len(ev) == a.n_object_events + a.n_noise_events and a.label == 0
     # The object (most events, noise is uniform) lies in the left half for "from the left".
     assert np.median(ev["x"]) < DAVIS346_SIZE[0] / 2
-    right = render_sample(np.random.default_rng(11), kind, 1, LIGHTINGS["indoor_normal"])
+    right = render_sample(np.random.default_rng(11), kind, 1, LIGHTINGS["indoor_normal"],
+                          scenario="looming")
     assert np.median(right.stream.events["x"]) > DAVIS346_SIZE[0] / 2 and right.label == 1
 
 

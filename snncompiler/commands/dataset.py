@@ -12,6 +12,7 @@ from snncompiler.dodging.dataset import (DEFAULT_N_PER_SET, LABEL_NAMES, SET_NAM
                                          synthesize_dataset)
 from snncompiler.errors import ConfigError
 from snncompiler.events.encode import event_frame
+from snncompiler.events.synthetic import SCENARIOS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -27,6 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        metavar="SET", help="only these sets (default: all nine)")
     synth.add_argument("--jobs", type=int, default=1,
                        help="worker processes (default 1; the files are the same for any value)")
+    synth.add_argument("--scenario", choices=SCENARIOS, default=SCENARIOS[0],
+                       help="crossing: the object moves across the view while it approaches "
+                            "(default); looming: it keeps its bearing (position = label)")
     synth.add_argument("--png", action="store_true",
                        help="also draw example event frames per set (examples.png)")
     add_format_option(synth)
@@ -36,7 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.n < 1:
         raise ConfigError(f"--n {args.n}: a set needs at least one sample")
-    manifest = synthesize_dataset(args.output, args.n, args.seed, tuple(args.sets), jobs=args.jobs)
+    manifest = synthesize_dataset(args.output, args.n, args.seed, tuple(args.sets),
+                                  jobs=args.jobs, scenario=args.scenario)
     if args.png:
         manifest["examples_png"] = str(draw_examples(args.output, tuple(args.sets)))
     if args.format == "json":

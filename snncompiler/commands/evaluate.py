@@ -8,15 +8,21 @@ import sys
 from pathlib import Path
 
 from snncompiler.commands import add_format_option, print_json
-from snncompiler.dodging.dataset import SET_NAMES
-from snncompiler.dodging.evaluate import EvalTask, compile_dodgenet, evaluate_tasks, shipped_weights
+from snncompiler.dodging.dataset import SET_NAMES, TRAIN_SET, load_set, synthesize_set
+from snncompiler.dodging.evaluate import (EvalTask, compile_dodgenet, evaluate_tasks,
+                                          shipped_weights, window_set)
+from snncompiler.dodging.shortcut import fit_position_classifier
 from snncompiler.errors import ConfigError
 from snncompiler.report.dodging import plot_results, result_table
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "eval", help="success rate per data set, window and KEP, on the chip and in float")
+        "eval", help="success rate per data set, window and KEP, on the chip and in float",
+        description="Success rates of the compiled DodgeNet per set, window and KEP, and the "
+                    "position-only shortcut check (a logistic regression on event centroid, "
+                    "spread and count per polarity, fitted on the training set's windows; a "
+                    "set it scores above 60% on leaks position).")
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--data", help="a data set folder written by `snnc dataset synth`")
     source.add_argument("--synth", type=int, metavar="N",
@@ -46,19 +52,24 @@ def run(args: argparse.Namespace) -> int:
     kep_modes = {"both": (False, True), "on": (True,), "off": (False,)}[args.kep]
     progress = lambda message: print(message, file=sys.stderr)  # noqa: E731
     compiled, tasks = {}, []
+    data = Path(args.data) if args.data else None
+    # The shortcut check is fitted on the training set: all of it with --data, else rendered.
+    train = (load_set(data, TRAIN_SET) if data
+             else synthesize_set(TRAIN_SET, args.synth or args.n or 40, args.seed))
     for window in args.windows:
+        shortcut = fit_position_classifier(window_set(train, window, False))
         weights = Path(args.weights) if args.weights else shipped_weights(window)
         build_dir = out / f"build-{weights.stem}"
         if build_dir not in compiled:
             compiled[build_dir] = compile_dodgenet(weights, args.target, build_dir, progress)
-        tasks += [EvalTask(build_dir, weights, name, window, kep, not args.no_float,
-                           Path(args.data) if args.data else None, args.n,
-                           args.synth or args.n or 40, args.seed)
+        tasks += [EvalTask(build_dir, weights, name, window, kep, not args.no_float, data, args.n,
+                           args.synth or args.n or 40, args.seed, shortcut)
                   for name in args.sets for kep in kep_modes]
     results = evaluate_tasks(tasks, args.jobs, compiled)
     for task, result in zip(tasks, results):
         progress(f"[snnc] {task.set_name} W={task.window_ms} KEP={'on' if task.kep else 'off'}: "
-                 f"chip {100 * result.chip_success:.1f}% ({task.weights.name})")
+                 f"chip {100 * result.chip_success:.1f}% ({task.weights.name}), position-only "
+                 f"{100 * result.position_only_success:.1f}%")
     table = result_table(results)
     (out / "eval.md").write_text(table + "\n")
     (out / "eval.json").write_text(json.dumps([r.as_dict() for r in results], indent=2, sort_keys=True) + "\n")

@@ -4,7 +4,10 @@ Nine sets: the training set (indoor normal-light balls) and eight test sets, bal
 under the four lighting conditions (indoor 1200 / 15 lux, outdoor 10000 / 25 lux). Each set
 holds ``n`` samples (800 by default, as in the paper) of :data:`SAMPLE_MS` = 100 ms of events
 at 128x128 (the DAVIS346 events after :func:`~snncompiler.events.prepare.resize_events`),
-half approaching from the left and half from the right (in seeded random pairs).
+half approaching from the left and half from the right (in seeded random pairs). The scene is
+the camera's ``crossing`` scenario by default (the object moves across the view; its position
+says nothing about the label) or ``looming`` (the earlier scene, whose position gives the
+label away); the manifest records which.
 
 **Labels**: class 0 = the object comes from the left, class 1 = from the right (the robot
 dodges the other way, :mod:`snncompiler.dodging.actions`).
@@ -45,7 +48,7 @@ import numpy as np
 
 from snncompiler.errors import ConfigError, EventFormatError
 from snncompiler.events.prepare import DEFAULT_STEP_US, PAPER_SIZE, bin_events
-from snncompiler.events.synthetic import LIGHTINGS, SENSOR, render_resized
+from snncompiler.events.synthetic import LIGHTINGS, SCENARIOS, SENSOR, render_resized
 from snncompiler.events.synthetic_scene import DAVIS346_SIZE
 from snncompiler.events.types import EventStream, make_events
 from snncompiler.parallel import check_jobs, ordered_map
@@ -126,25 +129,30 @@ def balanced_labels(n: int, seed: int, set_index: int) -> np.ndarray:
     return pairs[:n]
 
 
-#: One sample to render: ``(seed, set index, sample index, label, duration_ms)``.
-SampleJob = tuple[int, int, int, int, float]
+#: One sample to render: ``(seed, set index, sample index, label, duration_ms, scenario)``.
+SampleJob = tuple[int, int, int, int, float, str]
 
 
 def _render(job: SampleJob) -> tuple[np.ndarray, int, int]:
     """Events, object and noise event counts of one sample (module docstring, Seeds)."""
-    seed, set_index, index, label, duration_ms = job
+    seed, set_index, index, label, duration_ms, scenario = job
     spec = SETS[set_index]
     sample = render_resized(np.random.default_rng([seed, set_index, index]), spec.kind,
-                            -1 if label == 0 else 1, LIGHTINGS[spec.lighting], duration_ms)
+                            -1 if label == 0 else 1, LIGHTINGS[spec.lighting], duration_ms,
+                            scenario=scenario)
     return sample.stream.events, sample.n_object_events, sample.n_noise_events
 
 
-def _set_jobs(name: str, n: int, seed: int, duration_ms: float) -> tuple[np.ndarray, list[SampleJob]]:
+def _set_jobs(name: str, n: int, seed: int, duration_ms: float,
+              scenario: str) -> tuple[np.ndarray, list[SampleJob]]:
     set_index, _ = _spec(name)
     if n < 1:
         raise ConfigError(f"--n {n}: a set needs at least one sample")
+    if scenario not in SCENARIOS:
+        raise ConfigError(f"scenario {scenario!r} is not one of {', '.join(SCENARIOS)}")
     labels = balanced_labels(n, seed, set_index)
-    return labels, [(seed, set_index, i, int(label), duration_ms) for i, label in enumerate(labels)]
+    return labels, [(seed, set_index, i, int(label), duration_ms, scenario)
+                    for i, label in enumerate(labels)]
 
 
 def _assemble(name: str, labels: np.ndarray, rendered: list[tuple[np.ndarray, int, int]]) -> SampleSet:
@@ -156,10 +164,12 @@ def _assemble(name: str, labels: np.ndarray, rendered: list[tuple[np.ndarray, in
 
 
 def synthesize_set(name: str, n: int, seed: int, duration_ms: float = SAMPLE_MS,
-                   progress: Callable[[int], None] | None = None, jobs: int = 1) -> SampleSet:
-    """Render the ``n`` samples of set ``name`` (see the module docstring for seeds) on
-    ``jobs`` processes; ``progress`` is called after each sample when ``jobs`` is 1."""
-    labels, jobs_list = _set_jobs(name, n, seed, duration_ms)
+                   progress: Callable[[int], None] | None = None, jobs: int = 1,
+                   scenario: str = SCENARIOS[0]) -> SampleSet:
+    """Render the ``n`` samples of set ``name`` in ``scenario`` (see the module docstring for
+    seeds; :data:`~snncompiler.events.synthetic.SCENARIOS`) on ``jobs`` processes;
+    ``progress`` is called after each sample when ``jobs`` is 1."""
+    labels, jobs_list = _set_jobs(name, n, seed, duration_ms, scenario)
     if check_jobs(jobs) > 1:
         return _assemble(name, labels, ordered_map(_render, jobs_list, jobs))
     rendered = []
@@ -171,9 +181,10 @@ def synthesize_set(name: str, n: int, seed: int, duration_ms: float = SAMPLE_MS,
 
 
 def synthesize_sets(names: tuple[str, ...], n: int, seed: int, jobs: int,
-                    duration_ms: float = SAMPLE_MS) -> list[SampleSet]:
+                    duration_ms: float = SAMPLE_MS,
+                    scenario: str = SCENARIOS[0]) -> list[SampleSet]:
     """Every set of ``names``, all samples on one pool of ``jobs`` processes."""
-    planned = [(name, *_set_jobs(name, n, seed, duration_ms)) for name in names]
+    planned = [(name, *_set_jobs(name, n, seed, duration_ms, scenario)) for name in names]
     rendered = ordered_map(_render, [job for _, _, jobs_list in planned for job in jobs_list], jobs)
     return [_assemble(name, labels, rendered[k * n:(k + 1) * n])
             for k, (name, labels, _) in enumerate(planned)]
@@ -243,7 +254,8 @@ def _set_summary(spec: SetSpec, samples: SampleSet) -> dict:
 
 
 def synthesize_dataset(out_dir: str | Path, n: int = DEFAULT_N_PER_SET, seed: int = 0,
-                       sets: tuple[str, ...] = SET_NAMES, verbose: bool = True, jobs: int = 1) -> dict:
+                       sets: tuple[str, ...] = SET_NAMES, verbose: bool = True, jobs: int = 1,
+                       scenario: str = SCENARIOS[0]) -> dict:
     """Render and write every set, the manifest and the labels; returns the manifest.
 
     With ``jobs > 1`` every sample of every set is rendered on one pool of ``jobs``
@@ -251,16 +263,18 @@ def synthesize_dataset(out_dir: str | Path, n: int = DEFAULT_N_PER_SET, seed: in
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     manifest = {"format_version": FORMAT_VERSION, "generator": "snncompiler synthetic event "
-                "camera", "seed": seed, "n_per_set": n, "sample_ms": SAMPLE_MS,
+                "camera", "scenario": scenario, "seed": seed, "n_per_set": n,
+                "sample_ms": SAMPLE_MS,
                 "size": list(PAPER_SIZE), "sensor_size": list(DAVIS346_SIZE),
                 "step_us": DEFAULT_STEP_US, "label_names": list(LABEL_NAMES),
                 "sensor_model": asdict(SENSOR), "sets": {}}
     rows = ["set,index,label,n_events"]
-    rendered = dict(zip(sets, synthesize_sets(sets, n, seed, jobs))) if check_jobs(jobs) > 1 else {}
+    rendered = (dict(zip(sets, synthesize_sets(sets, n, seed, jobs, scenario=scenario)))
+                if check_jobs(jobs) > 1 else {})
     for name in sets:
         start = time.perf_counter()
         samples = rendered[name] if name in rendered else synthesize_set(
-            name, n, seed, progress=_progress_printer(name, n, verbose))
+            name, n, seed, progress=_progress_printer(name, n, verbose), scenario=scenario)
         write_set(out_dir / f"{name}.npz", samples)
         manifest["sets"][name] = _set_summary(_spec(name)[1], samples)
         rows += [f"{name},{i},{lab},{cnt}"

@@ -12,7 +12,9 @@ For one data set, window ``W`` and KEP choice (DESIGN section 5, paper section I
 4. **in float**: the same binned windows through the trained torch model.
 
 A sample succeeds when the decoded approach direction equals its label; a tie (no decision)
-is a failure. The energy estimate uses the reference simulator's counters.
+is a failure. The energy estimate uses the reference simulator's counters. With a fitted
+:class:`~snncompiler.dodging.shortcut.PositionClassifier`, the set's raw windows are also
+scored by the position-only shortcut check (above 60%: the set leaks position).
 
 Many evaluations (:class:`EvalTask`: set x window x KEP) run on ``jobs`` processes with
 :func:`evaluate_tasks`; each task is seeded by itself and torch runs on one thread in every
@@ -30,6 +32,7 @@ from torch import nn
 from snncompiler.artifact import Build, load
 
 from snncompiler.dodging.dataset import SAMPLE_MS, SampleSet, load_set, synthesize_set, window_spikes
+from snncompiler.dodging.shortcut import PositionClassifier
 from snncompiler.sim.compare import decide
 from snncompiler.dodging.train import count_spiking_layers, output_counts
 from snncompiler.errors import ConfigError
@@ -59,6 +62,8 @@ class SetResult:
     mean_events_used: float
     energy_uj: float
     chip_counts: np.ndarray
+    position_only_success: float | None = None
+    """Accuracy of the position-only classifier on the raw windows (None: not checked)."""
 
     def as_dict(self) -> dict:
         data = {k: v for k, v in self.__dict__.items() if k != "chip_counts"}
@@ -108,8 +113,10 @@ def chip_counts(program: ReferenceProgram, samples: SampleSet, window_ms: float,
 
 
 def evaluate_set(program: ReferenceProgram, model: nn.Module | None, samples: SampleSet,
-                 window_ms: int, use_kep: bool, seed: int = 0) -> SetResult:
-    """Chip (and float, when ``model`` is given) success on one set (module docstring)."""
+                 window_ms: int, use_kep: bool, seed: int = 0,
+                 shortcut: PositionClassifier | None = None) -> SetResult:
+    """Chip (and float, when ``model`` is given; position-only, when ``shortcut`` is given)
+    success on one set (module docstring)."""
     windowed = window_set(samples, window_ms, use_kep, seed)
     raw = window_set(samples, window_ms, False) if use_kep else windowed
     n_drain = len(program.tables.layers)
@@ -128,7 +135,8 @@ def evaluate_set(program: ReferenceProgram, model: nn.Module | None, samples: Sa
                      float_success=float_success, chip_float_agreement=agreement,
                      mean_events_raw=float(raw.n_events().mean()),
                      mean_events_used=float(windowed.n_events().mean()),
-                     energy_uj=energy_uj, chip_counts=counts)
+                     energy_uj=energy_uj, chip_counts=counts,
+                     position_only_success=None if shortcut is None else shortcut.accuracy(raw))
 
 
 #: The project's DodgeNet definition and its shipped weights.
@@ -169,7 +177,8 @@ def compile_dodgenet(weights: Path, target: str, output: Path,
 class EvalTask:
     """One evaluation: a build (and its weights, for the float model), a set, a window and
     KEP. Samples come from ``data`` (a ``snnc dataset synth`` folder; its first ``n`` when
-    given) or are rendered: ``n_synth`` samples seeded by ``seed``."""
+    given) or are rendered: ``n_synth`` samples seeded by ``seed``. ``shortcut``: the
+    position-only classifier to score the set with (None: not checked)."""
 
     build_dir: Path
     weights: Path
@@ -181,6 +190,7 @@ class EvalTask:
     n: int | None
     n_synth: int
     seed: int
+    shortcut: PositionClassifier | None = None
 
 
 #: Per process: build folder -> (reference program, float model), loaded once.
@@ -215,7 +225,7 @@ def run_task(task: EvalTask) -> SetResult:
     """Evaluate one task (in whichever process holds it)."""
     program, model = _network(task)
     return evaluate_set(program, model if task.with_float else None, task_samples(task),
-                        task.window_ms, task.kep, task.seed)
+                        task.window_ms, task.kep, task.seed, task.shortcut)
 
 
 def evaluate_tasks(tasks: list[EvalTask], jobs: int,

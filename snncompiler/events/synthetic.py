@@ -52,8 +52,15 @@ import numpy as np
 
 from snncompiler.errors import ConfigError
 from snncompiler.events.prepare import PAPER_SIZE, resize_events
+from snncompiler.events.synthetic_crossing import (CROSSING, Shake, crossing_scene,
+                                                   flicker_events, hot_pixel_events)
 from snncompiler.events.synthetic_scene import (DAVIS346_SIZE, OBJECTS, make_background,
                                                 random_object, union_box)
+
+#: The scenes: ``crossing`` (default; the label is the direction of lateral motion,
+#: :mod:`~snncompiler.events.synthetic_crossing`) and ``looming`` (the object keeps its
+#: bearing, so its side of the image is the label; no flicker, hot pixels, shake or distractor).
+SCENARIOS = ("crossing", "looming")
 from snncompiler.events.types import EventStream, make_events
 
 
@@ -64,16 +71,19 @@ class Lighting:
     name: str
     place: str  # "indoor" or "outdoor"
     lux: float
+    flicker_rate_hz: float = 0.0  # lamp-flicker events per pixel and second (crossing only)
 
     @property
     def outdoor(self) -> bool:
         return self.place == "outdoor"
 
 
-#: Table 1: indoor 1200 / 15 lux, outdoor 10000 / 25 lux.
+#: Table 1: indoor 1200 / 15 lux, outdoor 10000 / 25 lux. Indoor lamps flicker at 100 Hz,
+#: most visibly in a dim room (``flicker_rate_hz``: about 60 and 230 events per 100 ms over
+#: the DAVIS346 array); daylight does not.
 LIGHTINGS = {
-    "indoor_normal": Lighting("indoor_normal", "indoor", 1200.0),
-    "indoor_low": Lighting("indoor_low", "indoor", 15.0),
+    "indoor_normal": Lighting("indoor_normal", "indoor", 1200.0, 0.0067),
+    "indoor_low": Lighting("indoor_low", "indoor", 15.0, 0.0256),
     "outdoor_normal": Lighting("outdoor_normal", "outdoor", 10000.0),
     "outdoor_low": Lighting("outdoor_low", "outdoor", 25.0),
 }
@@ -207,61 +217,136 @@ class SyntheticSample:
     n_noise_events: int
 
 
+def _disjoint(boxes: list) -> list:
+    """The non-empty ``boxes`` with overlapping ones merged (each pixel stepped once a frame)."""
+    out = [b for b in boxes if b is not None]
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(out)):
+            for j in range(i + 1, len(out)):
+                a, b = out[i], out[j]
+                if a[0] < b[1] and b[0] < a[1] and a[2] < b[3] and b[2] < a[3]:
+                    out[i] = union_box(a, b)
+                    del out[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return out
+
+
+def _object_events(rng: np.random.Generator, pixels: PixelArray, background: np.ndarray,
+                   objects: tuple, lighting: Lighting, sensor: SensorModel,
+                   duration_us: int) -> list[tuple[np.ndarray, ...]]:
+    """Step the pixels each object covers now or covered a frame ago; events per frame."""
+    size = (background.shape[1], background.shape[0])
+    frame_us = sensor.frame_us
+    prev = [obj.box(0.0, size) for obj in objects]
+    columns = []
+    for t1_us in range(frame_us, duration_us + 1, frame_us):
+        now = [obj.box(t1_us * 1e-6, size) for obj in objects]
+        regions = _disjoint([union_box(a, b) for a, b in zip(prev, now)])
+        prev = now
+        for region in regions:
+            patch = background[region[0]:region[1], region[2]:region[3]].copy()
+            for obj in objects:
+                obj.paint(patch, region, t1_us * 1e-6, size)
+            log_new = log_photocurrent(patch, lighting.lux, sensor, rng)
+            columns.append(pixels.step(log_new, region, t1_us - frame_us, t1_us))
+    return columns
+
+
+def shake_edge_events(log_background: np.ndarray, thresholds: np.ndarray, shake: Shake,
+                      duration_us: int, sensor: SensorModel = SENSOR) -> tuple[np.ndarray, ...]:
+    """Events of the static background's edges while the camera shakes.
+
+    Linearised: :math:`L_j(t) = L_j - \\nabla L_j \\cdot \\delta(t)` (``np.gradient`` of the
+    noise-free log image, :math:`\\delta` the shake offset). Only pixels whose swing
+    :math:`2 (|\\partial_x L| \\max|\\delta_u| + |\\partial_y L| \\max|\\delta_v|)` can reach their
+    smaller threshold are stepped, as their own :class:`PixelArray` (same thresholds and
+    refractory period, no shot noise; object pixels are not excluded).
+    ``thresholds`` is ``[2 (OFF, ON), height, width]``; returns ``(t, x, y, p)``.
+    """
+    grad_y, grad_x = np.gradient(log_background)
+    peak = np.abs(shake.amplitude_px).sum(-1)
+    swing = 2 * (np.abs(grad_x) * peak[0] + np.abs(grad_y) * peak[1])
+    rows, cols = np.nonzero(swing >= thresholds.min(axis=0))
+    if rows.size == 0:
+        return tuple(np.zeros(0, np.int64) for _ in range(4))
+    base, gx, gy = (a[rows, cols][None, :] for a in (log_background, grad_x, grad_y))
+
+    def log_at(t_us: int) -> np.ndarray:
+        du, dv = shake.offset(t_us * 1e-6)
+        return base - gx * du - gy * dv
+
+    pixels = PixelArray(log_at(0), thresholds[1][rows, cols][None, :],
+                        thresholds[0][rows, cols][None, :], sensor.refractory_us)
+    columns = [pixels.step(log_at(t1), (0, 1, 0, rows.size), t1 - sensor.frame_us, t1)
+               for t1 in range(sensor.frame_us, duration_us + 1, sensor.frame_us)]
+    t, index, _, p = (np.concatenate(c) for c in zip(*columns))
+    keep = t < duration_us
+    return t[keep], cols[index[keep]], rows[index[keep]], p[keep]
+
+
 def render_sample(rng: np.random.Generator, kind: str, side: int, lighting: Lighting,
                   duration_ms: float = 100.0, sensor: SensorModel = SENSOR,
-                  size: tuple[int, int] = DAVIS346_SIZE) -> SyntheticSample:
+                  size: tuple[int, int] = DAVIS346_SIZE,
+                  scenario: str = "crossing") -> SyntheticSample:
     """Render one approach and return its DAVIS346 events (time-sorted, t from 0).
 
     ``side`` is -1 (object comes from the left, label 0) or +1 (from the right, label 1).
+    ``scenario`` picks the scene (:data:`SCENARIOS`). In ``crossing`` the background events
+    (``n_noise_events``) also hold the lamp flicker, the hot pixels and the shaken edges.
     """
     if kind not in OBJECTS:
         raise ConfigError(f"object kind {kind!r} is not one of {OBJECTS}")
     if side not in (-1, 1):
         raise ConfigError(f"side={side} must be -1 (left) or +1 (right)")
+    if scenario not in SCENARIOS:
+        raise ConfigError(f"scenario {scenario!r} is not one of {SCENARIOS}")
     width, height = size
     background = make_background(rng, size, lighting.outdoor)
-    obj = random_object(rng, kind, side, lighting.outdoor, background)
+    if scenario == "looming":
+        objects, shake = (random_object(rng, kind, side, lighting.outdoor, background),), None
+    else:
+        scene = crossing_scene(rng, kind, side, background)
+        objects, shake = scene.objects, scene.shake
     duration_us = int(round(duration_ms * 1000))
-    frame_us = sensor.frame_us
     first = background.copy()
-    box = obj.box(0.0, size)
-    if box is not None:
-        patch = first[box[0]:box[1], box[2]:box[3]]
-        obj.paint(patch, box, 0.0, size)
+    for obj in objects:
+        box = obj.box(0.0, size)
+        if box is not None:
+            obj.paint(first[box[0]:box[1], box[2]:box[3]], box, 0.0, size)
     thresholds = np.clip(sensor.threshold + sensor.threshold_sigma
                          * rng.standard_normal((2, height, width)), sensor.threshold / 3, None)
     pixels = PixelArray(log_photocurrent(first, lighting.lux, sensor, None), thresholds[1],
                         thresholds[0], sensor.refractory_us)
-    columns = []
-    prev_box = box
-    for t1_us in range(frame_us, duration_us + 1, frame_us):
-        box_now = obj.box(t1_us * 1e-6, size)
-        region = union_box(prev_box, box_now)
-        prev_box = box_now
-        if region is None:
-            continue
-        patch = background[region[0]:region[1], region[2]:region[3]].copy()
-        obj.paint(patch, region, t1_us * 1e-6, size)
-        log_new = log_photocurrent(patch, lighting.lux, sensor, rng)
-        columns.append(pixels.step(log_new, region, t1_us - frame_us, t1_us))
+    columns = _object_events(rng, pixels, background, objects, lighting, sensor, duration_us)
     signal = ([np.concatenate(c) for c in zip(*columns)] if columns
               else [np.zeros(0, np.int64)] * 4)
     in_sample = signal[0] < duration_us  # the sample covers [0, duration)
     signal = [column[in_sample] for column in signal]
     noise = background_activity(rng, sensor.background_rate_hz(lighting.lux), duration_us,
                                 size, sensor.on_fraction)
+    if shake is not None:
+        extra = (flicker_events(rng, background, lighting.flicker_rate_hz, duration_us),
+                 hot_pixel_events(rng, size, duration_us),
+                 shake_edge_events(log_photocurrent(background, lighting.lux, sensor, None),
+                                   thresholds, shake, duration_us, sensor))
+        noise = [np.concatenate(c) for c in zip(noise, *extra)]
     t, x, y, p = (np.concatenate([s, n]) for s, n in zip(signal, noise))
     order = np.argsort(t, kind="stable")
     events = make_events(t[order], x[order], y[order], p[order])
-    stream = EventStream(events, width, height, f"synthetic:{kind}:{lighting.name}")
+    stream = EventStream(events, width, height, f"synthetic:{kind}:{lighting.name}:{scenario}")
     return SyntheticSample(stream, 0 if side < 0 else 1, kind, lighting.name,
                            int(signal[0].size), int(noise[0].size))
 
 
 def render_resized(rng: np.random.Generator, kind: str, side: int, lighting: Lighting,
-                   duration_ms: float = 100.0, size: tuple[int, int] = PAPER_SIZE
-                   ) -> SyntheticSample:
+                   duration_ms: float = 100.0, size: tuple[int, int] = PAPER_SIZE,
+                   scenario: str = "crossing") -> SyntheticSample:
     """:func:`render_sample` followed by the events module's resize to ``size`` (128x128)."""
-    sample = render_sample(rng, kind, side, lighting, duration_ms)
+    sample = render_sample(rng, kind, side, lighting, duration_ms, scenario=scenario)
     return SyntheticSample(resize_events(sample.stream, size), sample.label, sample.kind,
                            sample.lighting, sample.n_object_events, sample.n_noise_events)

@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from snncompiler.dodging.evaluate import SetResult  # noqa: E402
+from snncompiler.dodging.shortcut import LEAK_LIMIT  # noqa: E402
 
 #: (set, window) -> paper success rate, where DESIGN gives it.
 PAPER_SUCCESS = {("ball_indoor_normal", 100): 0.98}
@@ -30,19 +31,31 @@ def _pct(value: float | None) -> str:
     return "-" if value is None else f"{100 * value:.1f}"
 
 
+def _position(value: float | None) -> str:
+    return _pct(value) + (" LEAK" if value is not None and value > LEAK_LIMIT else "")
+
+
 def result_table(results: Sequence[SetResult]) -> str:
-    """A Markdown table: per set, window and KEP the chip and float success, events used."""
+    """A Markdown table: per set, window and KEP the chip and float success, events used,
+    and the position-only classifier's accuracy (flagged LEAK above :data:`LEAK_LIMIT`)."""
     lines = ["| set | W ms | KEP | n | chip success % | float success % | chip=float % | "
-             "events raw | events used | kept % | energy uJ/inf | paper success % |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "events raw | events used | kept % | energy uJ/inf | position-only % | "
+             "paper success % |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         kept = r.mean_events_used / r.mean_events_raw if r.mean_events_raw else 0.0
         paper = PAPER_SUCCESS.get((r.set_name, r.window_ms))
         lines.append(f"| {r.set_name} | {r.window_ms} | {'yes' if r.kep else 'no'} | {r.n_samples} | "
                      f"{_pct(r.chip_success)} | {_pct(r.float_success)} | {_pct(r.chip_float_agreement)} | "
                      f"{r.mean_events_raw:.0f} | {r.mean_events_used:.0f} | {100 * kept:.1f} | "
-                     f"{r.energy_uj:.1f} | {_pct(paper)} |")
+                     f"{r.energy_uj:.1f} | {_position(r.position_only_success)} | {_pct(paper)} |")
     lines.append("")
+    leaks = sorted({(r.set_name, r.window_ms) for r in results
+                    if r.position_only_success is not None and r.position_only_success > LEAK_LIMIT})
+    if leaks:
+        lines.append("LEAKING POSITION (a position-only classifier scores above "
+                     f"{100 * LEAK_LIMIT:.0f}%): " + ", ".join(f"{s} at W = {w}" for s, w in leaks))
+        lines.append("")
     lines.append("Paper (DESIGN section 5): 98.00% on indoor normal-light balls; KEP keeps "
                  + "; ".join(f"{k} {b} -> {a} events ({100 * f:.2f}%)" for k, (b, a, f) in PAPER_KEP.items()))
     return "\n".join(lines)
