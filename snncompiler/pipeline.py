@@ -31,7 +31,7 @@ from snncompiler.ir.tables import Tables
 from snncompiler.passes.checks import check_partitioning, check_tables
 from snncompiler.passes.partition import partition
 from snncompiler.passes.place import place
-from snncompiler.passes.quantize import QuantizeOptions, QuantizeResult, quantize
+from snncompiler.passes.quantize import QuantizeResult, quantize
 from snncompiler.passes.tables_build import build_tables
 from snncompiler.recipe import Recipe
 from snncompiler.report.html import render_html
@@ -84,7 +84,7 @@ def load_network(recipe: Recipe) -> LoadedModel:
     """The recipe's network: its model file, or its declared ``network`` with its weights."""
     if recipe.network is not None:
         return load_declared(recipe.network, recipe.weights_path, "the recipe's network: section")
-    return load_model(recipe.model_path, weights=recipe.weights_path)
+    return load_model(recipe.model_path, weights=recipe.weights_path, nir_options=recipe.nir.to_stage())
 
 
 def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
@@ -102,8 +102,8 @@ def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
     loaded = _timed("load", progress, seconds, load_network, recipe)
     window = None if loaded.architecture is None else loaded.architecture.time
     recipe = recipe.model_copy(update={"time": recipe.time.with_model_window(window)})
-    options = QuantizeOptions(weight_exponent=recipe.quantization.weight_exponent)
-    quantized = _timed("quantize", progress, seconds, quantize, loaded.graph, target, options)
+    quantized = _timed("quantize", progress, seconds, quantize, loaded.graph, target,
+                       recipe.quantization.to_stage())
     outcome = CompileOutcome(recipe=recipe, target=target, loaded=loaded, quantized=quantized,
                              stage_seconds=seconds)
     if until == "quantize":

@@ -12,8 +12,12 @@ A recipe (``models/dodgenet.yaml`` is the shipped example)::
                                   # the window the model records (snnc train), else 30
       drain_steps: null           # steps after the input; null = the number of layers
       step_us: 1000               # event time per step: one step per millisecond
+    nir:                          # only for a .nir model file
+      dt_s: null                  # seconds per step; null: the file's or the flavor's (else refused)
+      flavor: spec                # exporter conventions: spec, snntorch, norse, lava-dl
     quantization:
       weight_exponent: 0          # wgtExp of every layer (>= 0 keeps every bit)
+      bias_exponent: null         # biasExp of every biased layer; null: the smallest that fits
     partition:
       headroom: [1.0, 0.9, 0.8]   # fractions of the non-compartment limits a layer's tiles may fill
       granularity: [0, 1, 2, 3]   # how many times a layer's tiles may be halved to fill gaps
@@ -34,16 +38,21 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 from snncompiler.architecture import Architecture, TimeSpec
 from snncompiler.errors import ConfigError
+from snncompiler.frontends.nir_import import NirOptions as StageNirOptions
+from snncompiler.frontends.nir_neurons import FLAVORS
 from snncompiler.passes.partition import PartitionOptions as StagePartitionOptions
+from snncompiler.passes.quantize import QuantizeOptions as StageQuantizeOptions
 from snncompiler.schema import read_yaml_mapping, validate_model
 
 _STAGE_PARTITION = StagePartitionOptions()
+_STAGE_NIR = StageNirOptions()
+_STAGE_QUANTIZE = StageQuantizeOptions()
 
 #: Input steps of a run when neither the recipe nor the model says (the paper's W = 30 ms).
 DEFAULT_STEPS = 30
@@ -79,12 +88,30 @@ class TimeOptions(_Strict):
         return n_layers if self.drain_steps is None else self.drain_steps
 
 
-class QuantizeOptions(_Strict):
-    """Quantize-stage options: the weight exponent ``wgtExp`` every layer uses (DESIGN 4:
-    prefer >= 0, a negative exponent loses bits on the chip; the target's range is checked
-    by the quantize stage)."""
+class NirOptions(_Strict):
+    """How a ``.nir`` model file is read (see :class:`snncompiler.frontends.nir_import.NirOptions`,
+    whose defaults these are): its time step and its exporter's conventions."""
 
-    weight_exponent: int = 0
+    dt_s: Annotated[float, Field(gt=0, strict=False)] | None = _STAGE_NIR.dt_s
+    flavor: Literal[tuple(FLAVORS)] = _STAGE_NIR.flavor  # type: ignore[valid-type]
+
+    def to_stage(self) -> StageNirOptions:
+        """The options as the NIR reader takes them."""
+        return StageNirOptions(dt_s=self.dt_s, flavor=self.flavor)
+
+
+class QuantizeOptions(_Strict):
+    """Quantize-stage options (see :class:`snncompiler.passes.quantize.QuantizeOptions`, whose
+    defaults these are): the weight exponent ``wgtExp`` every layer uses (DESIGN 4: prefer >= 0,
+    a negative exponent loses bits on the chip) and the bias exponent ``biasExp`` of every biased
+    layer (None: the smallest that fits; 6 for netx); the quantize stage checks the ranges."""
+
+    weight_exponent: int = _STAGE_QUANTIZE.weight_exponent
+    bias_exponent: int | None = _STAGE_QUANTIZE.bias_exponent
+
+    def to_stage(self) -> StageQuantizeOptions:
+        """The options as the quantize stage takes them."""
+        return StageQuantizeOptions(weight_exponent=self.weight_exponent, bias_exponent=self.bias_exponent)
 
 
 class PartitionOptions(_Strict):
@@ -113,6 +140,7 @@ class Recipe(_Strict):
     target: str
     output: str | None = None
     time: TimeOptions = TimeOptions()
+    nir: NirOptions = NirOptions()
     quantization: QuantizeOptions = QuantizeOptions()
     partition: PartitionOptions = PartitionOptions()
 

@@ -305,7 +305,7 @@ def test_nir_files_go_to_the_nir_reader(tmp_path, monkeypatch):
     path.write_bytes(b"stand-in")
     graph = ir.Graph({"input": ir.Input((3,)), "fc": ir.Linear(np.ones((2, 3)))}, [("input", "fc")])
     fake = types.ModuleType("snncompiler.frontends.nir_import")
-    fake.read_nir = lambda p: graph if Path(p) == path else None
+    fake.read_nir = lambda p, options=None: graph if Path(p) == path else None
     monkeypatch.setitem(sys.modules, "snncompiler.frontends.nir_import", fake)
     loaded = load_model(path)
     assert loaded.graph is graph and loaded.input_shape == (3,) and loaded.module is None

@@ -14,9 +14,9 @@ from torch import nn
 import snncompiler.nn as snn
 from snncompiler.ir import graph as ir
 from snncompiler.cli import main
-from snncompiler.errors import ConfigError, ModelFormatError, UnsupportedLayerError
+from snncompiler.errors import ConfigError, GraphError, ModelFormatError, UnsupportedLayerError
 from snncompiler.export.nir_export import graph_to_nir, write_nir
-from snncompiler.frontends.nir_import import ApproximationWarning, graph_from_nir, read_nir
+from snncompiler.frontends.nir_import import ApproximationWarning, NirOptions, graph_from_nir, read_nir
 from snncompiler.frontends.torch_fx import trace
 
 DT = 1e-3
@@ -31,9 +31,10 @@ def _cuba(n_or_shape, tau_syn=4e-3, tau_mem=32e-3, theta=0.8, v_leak=0.0, **kw):
 
 
 def _chain(*nodes, metadata=None, type_check=True):
+    """A NIR chain n0 -> n1 -> ...; its metadata says dt = 1 ms unless given."""
     names = [f"n{i}" for i in range(len(nodes))]
     return nir.NIRGraph(nodes=dict(zip(names, nodes)), edges=list(zip(names, names[1:])),
-                        metadata=metadata or {}, type_check=type_check)
+                        metadata={"dt": DT} if metadata is None else metadata, type_check=type_check)
 
 
 def _neuron(graph: ir.Graph) -> ir.CubaLIF:
@@ -56,7 +57,7 @@ def test_exp_discretization_and_threshold_scaled_by_gain():
     node = nir.CubaLIF(tau_syn=np.full(2, tau_syn), tau_mem=np.full(2, tau_mem), r=np.full(2, 3.0),
                        v_leak=np.full(2, 0.5), v_threshold=np.full(2, 2.0), w_in=np.full(2, 5.0))
     g = graph_from_nir(_chain(nir.Input(np.array([2])), nir.Linear(np.ones((2, 2))), node),
-                       discretization="exp")
+                       NirOptions(discretization="exp"))
     neuron = _neuron(g)
     gain = 0.25 * 5.0 * 0.03125 * 3.0  # (1 - d_c) w_in (1 - d_v) r
     assert neuron.current_decay == pytest.approx(0.75, abs=1e-12)
@@ -74,8 +75,8 @@ def test_off_grid_decay_is_snapped_with_a_warning_and_dt_comes_from_metadata():
     assert neuron.voltage_decay == round(0.9 * 4096) / 4096
     assert abs(neuron.voltage_decay - beta) <= 2.0 ** -13
     assert neuron.current_decay == 0.0 and neuron.threshold == pytest.approx(1.0)
-    with pytest.raises(ConfigError, match="dt = 0.0001 s but dt_s = 0.001"):
-        graph_from_nir(graph, dt_s=1e-3)
+    with pytest.raises(ConfigError, match="says dt = 0.0001 s but dt_s .* says dt = 0.001"):
+        graph_from_nir(graph, NirOptions(dt_s=1e-3))
 
 
 def test_affine_bias_becomes_neuron_bias_where_current_does_not_decay():
@@ -104,7 +105,8 @@ def test_unsupported_nodes_are_reported_together_with_names_and_reasons():
         "reset_minus_one": _cuba(4, v_reset=np.full(4, -1.0)),
     }
     names = list(nodes)
-    graph = nir.NIRGraph(nodes=nodes, edges=list(zip(names, names[1:])), type_check=False)
+    graph = nir.NIRGraph(nodes=nodes, edges=list(zip(names, names[1:])), type_check=False,
+                         metadata={"dt": DT})
     with pytest.raises(UnsupportedLayerError) as info:
         graph_from_nir(graph)
     message = info.value.message
@@ -237,3 +239,57 @@ def test_cli_exports_nir_from_a_model_file_and_refuses_a_build_directory(tmp_pat
     assert isinstance(nir.read(out), nir.NIRGraph)
     assert main(["export", str(tmp_path), "--format", "nir", "-o", str(out)]) == 2
     assert "holds only the quantized integers" in capsys.readouterr().err
+
+
+def _pooled_then(pool: ir.Node, synapse: ir.Node, in_shape) -> ir.Graph:
+    nodes = {"x": ir.Input(in_shape), "pool": pool}
+    edges = [("x", "pool")]
+    if isinstance(synapse, ir.Linear):
+        nodes["flat"] = ir.Flatten()
+        edges.append(("pool", "flat"))
+    nodes["syn"], nodes["lif"] = synapse, ir.CubaLIF(0.5, 0.5, 1.0)
+    edges += [(edges[-1][1], "syn"), ("syn", "lif")]
+    return ir.Graph(nodes, edges)
+
+
+@pytest.mark.parametrize("pool_cls", [ir.AvgPool2d, ir.SumPool2d])
+def test_bare_pools_fold_into_the_next_linear_and_conv_exactly(pool_cls):
+    from snncompiler.frontends.fold import fold_bare_pools
+    rng = np.random.default_rng(4)
+    x = torch.from_numpy(rng.normal(size=(5, 3, 8, 8)))
+    torch_pool = {ir.AvgPool2d: torch.nn.functional.avg_pool2d,
+                  ir.SumPool2d: lambda t, k, s: torch.nn.functional.avg_pool2d(t, k, s) * k * k}[pool_cls]
+    w_fc = rng.normal(size=(4, 3 * 4 * 4))
+    folded = fold_bare_pools(_pooled_then(pool_cls((2, 2), (2, 2)), ir.Linear(w_fc), (3, 8, 8)))
+    assert "pool" not in folded.nodes and [type(layer.synapse) for layer in folded.spiking_layers()] == [ir.Linear]
+    want = torch_pool(x, 2, 2).flatten(1) @ torch.from_numpy(w_fc).T
+    got = x.flatten(1) @ torch.from_numpy(folded.nodes["syn"].weight).T
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+    w_conv = rng.normal(size=(6, 3, 3, 3))
+    conv = ir.Conv2d(w_conv, stride=(1, 1), padding=(1, 1))
+    folded = fold_bare_pools(_pooled_then(pool_cls((2, 2), (2, 2)), conv, (3, 8, 8)))
+    syn = folded.nodes["syn"]
+    want = torch.nn.functional.conv2d(torch_pool(x, 2, 2), torch.from_numpy(w_conv), padding=1)
+    got = torch.nn.functional.conv2d(x, torch.from_numpy(syn.weight), stride=syn.stride, padding=syn.padding)
+    assert "pool" not in folded.nodes and got.shape == want.shape
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+    # 9 rows pooled by 2 drop the last row; the conv's padding would read it: left in place.
+    kept = fold_bare_pools(_pooled_then(pool_cls((2, 2), (2, 2)), conv, (3, 9, 9)))
+    assert "pool" in kept.nodes
+    with pytest.raises(GraphError, match="without a neuron in between"):
+        kept.spiking_layers()
+
+
+def test_a_graph_without_dt_is_refused_naming_the_usual_time_steps_unless_the_flavor_fixes_it():
+    beta = 0.875  # snnTorch Leaky(beta) as its exporter writes it: tau = 1e-4 / (1 - beta), r = tau / 1e-4
+    lif = nir.LIF(tau=np.full(2, 1e-4 / (1 - beta)), r=np.full(2, 1 / (1 - beta)),
+                  v_leak=np.zeros(2), v_threshold=np.ones(2))
+    graph = _chain(nir.Input(np.array([2])), nir.Linear(np.eye(2)), lif, metadata={})
+    with pytest.raises(ConfigError, match="no time step") as info:
+        graph_from_nir(graph)
+    assert all(text in info.value.message for text in ("snnTorch", "0.0001", "Norse", "0.001", "lava-dl"))
+    assert _neuron(graph_from_nir(graph, NirOptions(flavor="snntorch"))).voltage_decay == beta
+    with pytest.raises(UnsupportedLayerError, match="voltage decay -0.25 .* maps under dt = 0.0001 s"):
+        graph_from_nir(graph, NirOptions(dt_s=1e-3))
+    with pytest.raises(ConfigError, match="dt_s .* says dt = 0.001 s but the snntorch exporter says dt = 0.0001"):
+        graph_from_nir(graph, NirOptions(dt_s=1e-3, flavor="snntorch"))

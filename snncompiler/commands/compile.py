@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from snncompiler.commands import add_format_option, print_json
+from snncompiler.commands import add_format_option, add_model_options, model_overrides, print_json
 from snncompiler.pipeline import STAGES, compile_recipe
 from snncompiler.recipe import Recipe, resolve_recipe
 from snncompiler.report.quantization import format_quantization_report, quantization_rows
@@ -23,6 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                                "output, else build/<model>-<target>)")
     parser.add_argument("--steps", type=int, help="input time steps of one run")
     parser.add_argument("--weight-exponent", type=int, help="wgtExp of every layer (default 0)")
+    add_model_options(parser)
     parser.add_argument("--until", choices=STAGES, default=STAGES[-1],
                         help="stop after this stage and print its report")
     add_format_option(parser)
@@ -32,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _overrides(args: argparse.Namespace) -> dict:
     return {"model": args.model, "weights": args.weights, "target": args.target,
             "output": args.output, "time.steps": args.steps,
-            "quantization.weight_exponent": args.weight_exponent}
+            "quantization.weight_exponent": args.weight_exponent, **model_overrides(args)}
 
 
 def _summary(outcome) -> dict:

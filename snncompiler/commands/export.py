@@ -4,7 +4,8 @@ SOURCE is a build directory (from ``snnc compile``) or a model file (as ``snnc c
 it). ``netx`` writes the quantized network for lava-dl (:mod:`snncompiler.export.netx`): from a
 build directory its quantized graph, from a model file the graph quantized for ``--target``.
 ``nir`` writes the float graph (:mod:`snncompiler.export.nir_export`), so it needs the model
-file: a build directory holds only the integers.
+file: a build directory holds only the integers. ``--dt-s`` is the network's time step both
+ways: of a ``.nir`` source (with ``--nir-flavor``) and written into a NIR output (default 1 ms).
 """
 
 from __future__ import annotations
@@ -12,8 +13,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from snncompiler.commands import add_model_options, model_overrides
 from snncompiler.errors import ArtifactError
 from snncompiler.frontends.nir_import import DEFAULT_DT_S, DEFAULT_TARGET
+from snncompiler.recipe import Recipe, resolve_recipe
 
 FORMATS = ("netx", "nir")
 
@@ -26,14 +29,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--target", default=DEFAULT_TARGET,
                         help=f"target to quantize a model file for (netx; default {DEFAULT_TARGET})")
     parser.add_argument("--weights", help="state_dict for a .py model definition")
-    parser.add_argument("--dt-s", type=float, default=DEFAULT_DT_S,
-                        help=f"seconds per step written into the NIR file (default {DEFAULT_DT_S})")
+    add_model_options(parser)
     parser.set_defaults(func=run)
+
+
+def _options(args: argparse.Namespace) -> Recipe:
+    """The flags as a validated recipe (its ``nir`` and ``quantization`` sections)."""
+    return resolve_recipe(None, {"model": args.source, "target": args.target, **model_overrides(args)})
 
 
 def _load_graph(args: argparse.Namespace):
     from snncompiler.frontends.model_files import load_model
-    return load_model(args.source, weights=args.weights).graph
+    return load_model(args.source, weights=args.weights, nir_options=_options(args).nir.to_stage()).graph
 
 
 def _quantized(args: argparse.Namespace):
@@ -43,7 +50,7 @@ def _quantized(args: argparse.Namespace):
         return load(args.source).qgraph
     from snncompiler.passes.quantize import quantize
     from snncompiler.target import load_target
-    return quantize(_load_graph(args), load_target(args.target)).qgraph
+    return quantize(_load_graph(args), load_target(args.target), _options(args).quantization.to_stage()).qgraph
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
                             ["pass the model file instead: snnc export model.py --format nir -o net.nir"])
     from snncompiler.export.nir_export import write_nir
     graph = _load_graph(args)
-    path = write_nir(graph, args.output, dt_s=args.dt_s)
-    print(f"wrote {path}: {len(graph.nodes)} nodes as NIR (dt = {args.dt_s:g} s, forward Euler)")
+    dt_s = DEFAULT_DT_S if args.dt_s is None else args.dt_s
+    path = write_nir(graph, args.output, dt_s=dt_s)
+    print(f"wrote {path}: {len(graph.nodes)} nodes as NIR (dt = {dt_s:g} s, forward Euler)")
     return 0

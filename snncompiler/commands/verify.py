@@ -57,13 +57,12 @@ def float_runs(build: Build, model_path: str, weights: str | None, spikes: np.nd
     import torch
     from snncompiler.frontends.model_files import load_model
     from snncompiler.nn.fixed_point import chip_equivalent
-    from snncompiler.passes.quantize import QuantizeOptions, quantize
+    from snncompiler.passes.quantize import quantize
     loaded = load_model(model_path, weights=weights)
     if loaded.module is None:
         raise ConfigError(f"{model_path} has no torch module to run",
                           ["give the .py model definition (and --weights)"])
-    options = QuantizeOptions(weight_exponent=build.manifest.recipe.quantization.weight_exponent)
-    result = quantize(loaded.graph, build.target, options)
+    result = quantize(loaded.graph, build.target, build.manifest.recipe.quantization.to_stage())
     x = torch.from_numpy(spikes.reshape(spikes.shape[0], spikes.shape[1], *build.tables.input_shape))
     runs = {}
     models = {"float": loaded.module.double(),

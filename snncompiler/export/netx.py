@@ -31,10 +31,14 @@ written as what the quantized graph already makes of it: a ``conv`` layer with
 ``groups = channels`` and the pool's uniform integer weights, which netx loads and which
 computes exactly the same thing. ``op`` says it was a pool.
 
-What netx cannot load exactly is refused with an :class:`~snncompiler.errors.ExportError`
+What netx cannot run exactly is refused with an :class:`~snncompiler.errors.ExportError`
 naming every layer: effective weights outside the 8-bit mixed-sign range netx's
-``optimize_weight_bits`` accepts (it would clip them) and biases that are not whole multiples
-of :math:`2^6`.
+``optimize_weight_bits`` accepts (it would clip them); biases that are not whole multiples of
+:math:`2^6` (quantize with ``bias_exponent = 6``, ``--bias-exponent 6``, and every bias is one);
+and a refractory period other than 1 step: ``refDelay`` is written but netx's CUBA neuron has no
+refractory period and ignores it (lava-dl's own netx-to-NIR bridge says "refdelay not
+supported, setting to 1"), so Lava would let the neuron integrate during the steps Loihi holds
+it at 0. There is no equivalent network without a refractory period, so it is refused.
 """
 
 from __future__ import annotations
@@ -52,6 +56,8 @@ from snncompiler.quant import synaptic_weight
 NETX_BIAS_EXP = 6
 #: netx/utils.py optimize_weight_bits clips mixed-sign weights to [-256, 254].
 NETX_WEIGHT_RANGE = (-256, 254)
+#: The only refractory period netx's CUBA neuron runs (it ignores refDelay).
+NETX_REFRACT_DELAY = 1
 NEURON_TYPE = "CUBA"
 
 
@@ -77,7 +83,8 @@ def netx_bias(layer: QuantizedLayer) -> tuple[np.ndarray | None, str | None]:
     if np.any(total % (1 << NETX_BIAS_EXP)):
         return None, (f"{layer.name}: bias biasMant * 2^{layer.compartment.bias_exp} is not a multiple "
                       f"of 2^{NETX_BIAS_EXP}, and netx fixes bias_exp = {NETX_BIAS_EXP}; quantize "
-                      "with a larger bias exponent or drop the bias")
+                      f"with --bias-exponent {NETX_BIAS_EXP} (recipe quantization.bias_exponent) or "
+                      "drop the bias")
     return total >> NETX_BIAS_EXP, None
 
 
@@ -91,6 +98,11 @@ def _problems(qgraph: QuantizedGraph) -> list[str]:
                             f"{w.min()}..{w.max()}, outside netx's {lo}..{hi} (it would clip them); "
                             "quantize with wgtExp <= 0")
         problems += [p for p in [netx_bias(layer)[1]] if p]
+        if layer.compartment.refract_delay != NETX_REFRACT_DELAY:
+            problems.append(f"{layer.name} ({layer.op}): refractory period {layer.compartment.refract_delay} "
+                            f"steps, but netx ignores refDelay and runs {NETX_REFRACT_DELAY}; Lava would "
+                            "spike differently. Train or import the network with a refractory period of 1, "
+                            "or run it with snnc simulate")
     return problems
 
 

@@ -207,12 +207,12 @@ def _input_shape_of(graph: ir.Graph) -> tuple[int, ...]:
     return tuple(inputs[0].shape) if inputs else ()
 
 
-def _load_other(path: Path, input_shape) -> LoadedModel:
+def _load_other(path: Path, input_shape, nir_options) -> LoadedModel:
     """A .nir, a .pt2 or any other file given alone."""
     digests = {str(path): sha256_file(path)}
     if path.suffix == ".nir":
         from snncompiler.frontends.nir_import import read_nir  # imports nir only when needed
-        graph = read_nir(path)
+        graph = read_nir(path, nir_options)
         return LoadedModel(graph, None, _input_shape_of(graph), f"NIR graph {path}", digests)
     if zipfile.is_zipfile(path):
         from snncompiler.frontends.export_archive import is_export_archive, read_export_archive
@@ -235,7 +235,7 @@ def _load_other(path: Path, input_shape) -> LoadedModel:
                             f"load_model('models/dodgenet.py', weights='{path}')"])
 
 
-def load_model(path, *, weights=None, input_shape=None) -> LoadedModel:
+def load_model(path, *, weights=None, input_shape=None, nir_options=None) -> LoadedModel:
     """Read a model file (see the module docstring for the formats) into a traced graph.
 
     Parameters
@@ -247,6 +247,9 @@ def load_model(path, *, weights=None, input_shape=None) -> LoadedModel:
         A state_dict checkpoint for a ``.py`` definition (default: ``<stem>.pt`` beside it).
     input_shape
         Per-sample input shape, channels first; overrides the definition's ``INPUT_SHAPE``.
+    nir_options
+        How to read a ``.nir`` graph (:class:`~snncompiler.frontends.nir_import.NirOptions`:
+        time step, exporter flavor); None: the defaults.
 
     Raises
     ------
@@ -262,7 +265,7 @@ def load_model(path, *, weights=None, input_shape=None) -> LoadedModel:
     if weights is not None:
         raise ModelFormatError(f"weights= is for a Python model definition, but {path} is not a .py file",
                                ["pass the definition file as the model and the state_dict as weights"])
-    loaded = _load_other(path, input_shape)
+    loaded = _load_other(path, input_shape, nir_options)
     if input_shape is not None and tuple(input_shape) != loaded.input_shape:
         raise ModelFormatError(f"{path} was saved for input shape {loaded.input_shape}, not {tuple(input_shape)}")
     return loaded

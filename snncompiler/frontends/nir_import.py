@@ -13,9 +13,14 @@ its ``alpha``/``beta`` to ``tau = dt / (1 - beta)`` (with ``dt = 1e-4`` s fixed 
 ``r = tau_mem / dt`` and ``w_in = tau_syn / dt``), Norse integrates with forward Euler
 (``dt = 1e-3`` s by default), and lava-dl's netx-to-NIR bridge writes ``tau = 1 / register``,
 i.e. Euler on a grid of ``dt = 2^-12``. Rockpool and other exact-exponential simulators need
-``discretization="exp"``. NIR files carry no time step, so ``dt`` comes from the graph's
-``metadata["dt"]`` when present, else from ``dt_s``, else 1 ms (DESIGN section 5); pass the
-exporter's ``dt`` (1e-4 for snnTorch, 2^-12 for lava-dl) or the decays come out wrong.
+``discretization="exp"``. How each exporter's file differs from NIR's equations (gain,
+refractory period, what its time constants mean) is a *flavor*
+(:data:`~snncompiler.frontends.nir_neurons.FLAVORS`, ``NirOptions.flavor``).
+
+The time step: NIR files from snnTorch and Norse carry none, and the decays depend on it, so
+there is no default. It comes from the graph's ``metadata["dt"]`` (our exporter writes it), from
+``NirOptions.dt_s`` (``--dt-s``) or from a flavor whose exporter fixes it (snnTorch 1e-4 s,
+lava-dl 2^-12 s); where none gives it the file is refused, and where two disagree as well.
 
 Mapping per node (``g`` is the per-step gain from the synapse output to the voltage; weights
 are kept as they are and the threshold and bias are divided by ``g``, which is exact because
@@ -34,12 +39,13 @@ Affine      Linear(weight); bias -> the next neuron's bias             exact onl
                                                                        tau_syn = dt); refused
                                                                        otherwise (see below)
 Conv2d      Conv2d(weight, stride, padding, groups); bias as Affine    dilation 1 only
-AvgPool2d   AvgPool2d(kernel, stride)                                  padding 0 only
-SumPool2d   SumPool2d(kernel, stride)                                  padding 0 only
+AvgPool2d   AvgPool2d(kernel, stride); without a neuron after it,      padding 0 only
+            folded into the next synapse layer (:mod:`.fold`)
+SumPool2d   SumPool2d(kernel, stride); folded as AvgPool2d             padding 0 only
 Flatten     Flatten (a full flatten to 1-D)                            exact
 CubaLIF     CubaLIF: d_c, d_v from tau_syn, tau_mem;                   decays snapped to the
-            g = (1-d_c) w_in (1-d_v) r; threshold = v_threshold / g;   chip's 2^-b grid (error
-            bias = (1-d_v) v_leak / g                                  <= 2^-(b+1)); the rest
+            g = (1-d_c) w_in (1-d_v) r (spec flavor);                  chip's 2^-b grid (error
+            threshold = v_threshold / g; bias = (1-d_v) v_leak / g     <= 2^-(b+1)); the rest
                                                                        exact
 LIF         CubaLIF with d_c = 0; g = (1-d_v) r                        as CubaLIF
 IF          CubaLIF with d_c = 0, d_v = 1; g = dt r                    exact
@@ -56,10 +62,12 @@ across a layer (``v_leak`` may vary: it becomes a per-neuron bias). Equal arrays
 scalars.
 
 Timing: our layers add one step of delay each (a spike hop on Loihi); NIR has no such delay,
-so spike trains from a delay-free simulator (snnTorch) are shifted by one step per layer. The
-NIR reference Euler integrator updates the voltage from the *previous* step's current, snnTorch
-and Loihi from the current step's; we follow Loihi. Refractory periods are not part of NIR: a
-neuron node's ``metadata["refractory_steps"]`` (written by our exporter) is honoured, else 1.
+so spike trains from a delay-free simulator (snnTorch, Norse) are shifted by one step per layer.
+The NIR reference Euler integrator updates the voltage from the *previous* step's current,
+snnTorch, Norse and Loihi from the current step's; we follow Loihi. Refractory periods are not
+part of NIR: a neuron node's ``metadata["refractory_steps"]`` (written by our exporter) is
+honoured, else the flavor's. An ``Input`` whose shape has a leading batch axis of 1 that its
+successor does not expect (nirtorch writes ``[1, N]`` for Norse) loses that axis.
 
 Every node that does not map is reported, by name and with the reason, in one
 :class:`~snncompiler.errors.UnsupportedLayerError`.
@@ -79,15 +87,31 @@ import numpy as np
 
 from snncompiler.ir import graph as ir
 from snncompiler.errors import ConfigError, ModelFormatError, UnsupportedLayerError
-from snncompiler.frontends.nir_neurons import (ApproximationWarning, Context, Unsupported, as_float_array,
-                                               collapse, neuron_node)
+from snncompiler.frontends.fold import fold_bare_pools
+from snncompiler.frontends.nir_neurons import (FLAVORS, USUAL_DT_S, ApproximationWarning, Context, Unsupported,
+                                               as_float_array, collapse, neuron_node)
 from snncompiler.target import load_target
 
-#: One SNN step per millisecond of events (DESIGN section 5).
+#: One SNN step per millisecond of events (DESIGN section 5): the time step our exporter writes.
 DEFAULT_DT_S = 1e-3
 DISCRETIZATIONS = ("euler", "exp")
 #: The target whose registers define the decay grid when none is given.
 DEFAULT_TARGET = "kapoho-bay"
+
+
+@dataclass(frozen=True)
+class NirOptions:
+    r"""Options of reading a NIR graph (module docstring).
+
+    ``dt_s``: seconds per step where the file has no ``metadata["dt"]`` (None: from the file or
+    the flavor, else refused). ``flavor``: the exporter's conventions, one of
+    :data:`~snncompiler.frontends.nir_neurons.FLAVORS`. ``discretization``: ``"euler"``
+    (:math:`d = 1 - dt/\tau`) or ``"exp"`` (:math:`d = e^{-dt/\tau}`).
+    """
+
+    dt_s: float | None = None
+    flavor: str = "spec"
+    discretization: str = "euler"
 
 
 @dataclass(frozen=True)
@@ -270,31 +294,49 @@ def _attach_biases(nir_graph: nir.NIRGraph, nodes: dict[str, ir.Node], converted
             nodes[succs[0]] = replace(target, bias=collapse(as_float_array(target.bias) + conv.bias))
 
 
-def _step_seconds(metadata: dict | None, dt_s: float | None) -> float:
-    """The time step: the graph's ``metadata["dt"]``, else ``dt_s``, else :data:`DEFAULT_DT_S`."""
+def _step_seconds(metadata: dict | None, options: NirOptions) -> float:
+    """The time step: the graph's ``metadata["dt"]``, ``options.dt_s`` or the flavor's; they must agree."""
     stored = (metadata or {}).get("dt")
-    stored = None if stored is None else float(np.asarray(stored))
-    if stored is not None and dt_s is not None and not math.isclose(stored, dt_s, rel_tol=1e-9):
-        raise ConfigError(f"the NIR graph says dt = {stored:g} s but dt_s = {dt_s:g} s was given",
-                          ["drop dt_s to use the file's time step, or fix the file's metadata"])
-    dt = stored if stored is not None else (DEFAULT_DT_S if dt_s is None else float(dt_s))
+    given = {"the NIR graph's metadata": None if stored is None else float(np.asarray(stored)),
+             "dt_s (--dt-s)": None if options.dt_s is None else float(options.dt_s),
+             f"the {options.flavor} exporter": FLAVORS[options.flavor].dt_s}
+    given = {who: dt for who, dt in given.items() if dt is not None}
+    if not given:
+        usual = "; ".join(f"{who}: {dt:g} s" for who, dt in USUAL_DT_S.items())
+        raise ConfigError("the NIR graph has no time step (metadata['dt']), and its decays depend on it",
+                          [f"pass the exporter's time step with --dt-s (or `dt_s:` in the recipe's nir "
+                           f"section); usual ones: {usual}", "or name the exporter with --nir-flavor"])
+    (first, dt), *others = given.items()
+    for who, other in others:
+        if not math.isclose(dt, other, rel_tol=1e-9):
+            raise ConfigError(f"{first} says dt = {dt:g} s but {who} says dt = {other:g} s",
+                              ["drop dt_s to use the file's time step, or fix the file's metadata or the flavor"])
     if not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"the time step dt = {dt} s must be positive")
     return dt
 
 
-def graph_from_nir(nir_graph: nir.NIRGraph, *, dt_s: float | None = None,
-                   discretization: str = "euler", target: str = DEFAULT_TARGET) -> ir.Graph:
+def _drop_batch_axis(nir_graph: nir.NIRGraph, nodes: dict[str, ir.Node], edges: list[tuple[str, str]]) -> None:
+    """An Input of shape ``(1, *s)`` feeding a node that expects ``s`` takes shape ``s``."""
+    for name, node in list(nodes.items()):
+        if not isinstance(node, ir.Input) or len(node.shape) < 2 or node.shape[0] != 1:
+            continue
+        expected = [getattr(nir_graph.nodes[b], "input_type", None) or {} for a, b in edges if a == name]
+        shapes = [tuple(int(v) for v in np.atleast_1d(t.get("input", ()))) for t in expected]
+        if shapes and all(shape == tuple(node.shape[1:]) for shape in shapes):
+            nodes[name] = ir.Input(shape=tuple(node.shape[1:]))
+
+
+def graph_from_nir(nir_graph: nir.NIRGraph, options: NirOptions | None = None, *,
+                   target: str = DEFAULT_TARGET) -> ir.Graph:
     """Convert a NIR graph to our graph (mapping and its exactness: module docstring).
 
     Parameters
     ----------
     nir_graph
         The NIR graph, e.g. from ``nir.read``.
-    dt_s
-        Seconds per step when the graph's metadata has no ``dt`` (default 1 ms).
-    discretization
-        ``"euler"`` (:math:`d = 1 - dt/\\tau`, default) or ``"exp"`` (:math:`d = e^{-dt/\\tau}`).
+    options
+        Time step, exporter flavor and discretization (:class:`NirOptions`).
     target
         The target whose decay registers define the grid the decays are snapped to.
 
@@ -303,17 +345,20 @@ def graph_from_nir(nir_graph: nir.NIRGraph, *, dt_s: float | None = None,
     UnsupportedLayerError
         Every node without an exact mapping, each with its name and the reason.
     ConfigError
-        Bad ``dt_s`` or ``discretization``.
+        No time step, disagreeing time steps, an unknown flavor or discretization.
 
     Warns
     -----
     ApproximationWarning
         Decays moved onto the chip's grid, each with the error.
     """
-    if discretization not in DISCRETIZATIONS:
-        raise ConfigError(f"discretization {discretization!r} is not one of {', '.join(DISCRETIZATIONS)}")
-    ctx = Context(_step_seconds(nir_graph.metadata, dt_s), discretization,
-                   load_target(target).chip.registers)
+    options = options or NirOptions()
+    if options.discretization not in DISCRETIZATIONS:
+        raise ConfigError(f"discretization {options.discretization!r} is not one of {', '.join(DISCRETIZATIONS)}")
+    if options.flavor not in FLAVORS:
+        raise ConfigError(f"NIR flavor {options.flavor!r} is not one of {', '.join(FLAVORS)}")
+    ctx = Context(_step_seconds(nir_graph.metadata, options), options.discretization,
+                  load_target(target).chip.registers, FLAVORS[options.flavor])
     converted: dict[str, _Converted] = {}
     problems: list[str] = []
     for name, node in nir_graph.nodes.items():
@@ -323,19 +368,19 @@ def graph_from_nir(nir_graph: nir.NIRGraph, *, dt_s: float | None = None,
             problems.append(f"{name} ({type(node).__name__}): {exc}")
     edges = _rewire(nir_graph, converted)
     nodes = {name: conv.node for name, conv in converted.items() if conv.node is not None}
+    _drop_batch_axis(nir_graph, nodes, edges)
     _attach_biases(nir_graph, nodes, converted, edges, problems)
     if problems:
         raise UnsupportedLayerError("the NIR graph has nodes that do not map onto Loihi", problems)
     if ctx.snapped:
         warnings.warn("NIR decays moved onto Loihi's decay grid:\n  " + "\n  ".join(ctx.snapped),
                       ApproximationWarning, stacklevel=2)
-    graph = ir.Graph(nodes=nodes, edges=edges)
+    graph = fold_bare_pools(ir.Graph(nodes=nodes, edges=edges))
     graph.validate()
     return graph
 
 
-def read_nir(path, *, dt_s: float | None = None, discretization: str = "euler",
-             target: str = DEFAULT_TARGET) -> ir.Graph:
+def read_nir(path, options: NirOptions | None = None, *, target: str = DEFAULT_TARGET) -> ir.Graph:
     """Read a ``.nir`` file into our graph (see :func:`graph_from_nir` for the options).
 
     Raises
@@ -351,4 +396,4 @@ def read_nir(path, *, dt_s: float | None = None, discretization: str = "euler",
     except Exception as exc:  # nir.read raises assorted errors (OSError, KeyError, AssertionError)
         raise ModelFormatError(f"{path} is not a NIR file nir.read can load: {type(exc).__name__}: {exc}",
                                ["write it with nir.write(path, graph)"]) from exc
-    return graph_from_nir(nir_graph, dt_s=dt_s, discretization=discretization, target=target)
+    return graph_from_nir(nir_graph, options, target=target)

@@ -1,9 +1,32 @@
-"""NIR neuron parameters onto our discrete CUBA neuron (see :mod:`snncompiler.frontends.nir_import`).
+r"""NIR neuron parameters onto our discrete CUBA neuron (see :mod:`snncompiler.frontends.nir_import`).
 
-Continuous-time time constants become decays (forward Euler :math:`1 - dt/\\tau` or exact
-:math:`e^{-dt/\\tau}`) snapped onto the chip's 12-bit decay grid; threshold and bias are divided
-by the per-step gain from synapse output to voltage, :math:`g = (1 - d_c)\\,w_{in}\\,(1 - d_v)\\,r`,
-which is exact because the neuron is linear below threshold.
+Continuous-time time constants become decays (forward Euler :math:`1 - dt/\tau` or exact
+:math:`e^{-dt/\tau}`) snapped onto the chip's 12-bit decay grid; threshold and bias are divided
+by the per-step gain :math:`g` from synapse output to voltage, which is exact because the neuron
+is linear below threshold. NIR's equations give :math:`g = (1 - d_c)\,w_{in}\,(1 - d_v)\,r`;
+exporters that write NIR differently from how they simulate are read by a :class:`Flavor`:
+
+=========  ==============  ==========================  ======================  ===============
+flavor     dt              time constants              gain g                  refractory
+=========  ==============  ==========================  ======================  ===============
+spec       file / dt_s     as written                  (1-d_c) w_in (1-d_v) r  1
+snntorch   1e-4 (fixed)    as written                  (1-d_c) w_in (1-d_v) r  CubaLIF 2, LIF 1
+norse      file / dt_s     written tau = dt * tau      w_in (1-d_v) r          1
+lava-dl    2^-12 (fixed)   as written (1 / register)   r                       1
+=========  ==============  ==========================  ======================  ===============
+
+Why: snnTorch's exporter fixes ``dt = 1e-4`` and writes ``r = tau_mem / dt``, ``w_in =
+tau_syn / dt`` (gain 1, as NIR says), but its ``Synaptic`` reset to zero (with its default
+``reset_delay=True``) zeroes the membrane one step after the spike, holding it at 0 for one more
+step: Loihi's refractDelay 2. Its ``Leaky`` zero reset is Loihi's refractDelay 1. Its exporter
+writes ``v_reset = 0`` for reset by subtraction too, which Loihi cannot do: train with
+``reset_mechanism="zero"``. Norse's exporter writes ``tau = dt / tau_inv`` (that is,
+``dt * tau``) and no ``w_in`` (1), while its ``LIFCell`` adds the input to the current at full
+weight (``i += x``, then ``v += dt tau_mem_inv (v_leak - v + i)``). lava-dl's netx-to-NIR bridge
+writes ``tau = 1 / register`` (Euler on ``dt = 2^-12``), ``w_in = tau_syn``, ``r = 1`` and the
+chip's integer weights and ``vThMant``, for a chip whose current and voltage add their input at
+full weight. A neuron node's ``metadata["refractory_steps"]`` (our exporter writes it) overrides
+the flavor's refractory period.
 """
 
 from __future__ import annotations
@@ -21,6 +44,37 @@ from snncompiler.target import Registers
 REFRACTORY_KEY = "refractory_steps"
 
 
+@dataclass(frozen=True)
+class Flavor:
+    """How one exporter writes NIR (table in the module docstring)."""
+
+    name: str
+    dt_s: float | None
+    """The exporter's fixed time step; None: it must come from the file or from ``dt_s``."""
+    tau_times_dt: bool
+    """The file's time constants are ``dt * tau`` (Norse)."""
+    current_gain: bool
+    """The current takes ``(1 - d_c)`` of its input (NIR); False: the full input (Norse, Loihi)."""
+    voltage_gain: bool
+    """The voltage takes ``(1 - d_v)`` of the current (NIR); False: all of it (Loihi)."""
+    w_in_gain: bool = True
+    """``w_in`` scales the input (NIR); False: it is the exporter's bookkeeping (lava-dl)."""
+    refractory_cuba: int = 1
+    refractory_lif: int = 1
+
+
+FLAVORS = {flavor.name: flavor for flavor in (
+    Flavor("spec", None, tau_times_dt=False, current_gain=True, voltage_gain=True),
+    Flavor("snntorch", 1e-4, tau_times_dt=False, current_gain=True, voltage_gain=True, refractory_cuba=2),
+    Flavor("norse", None, tau_times_dt=True, current_gain=False, voltage_gain=True),
+    Flavor("lava-dl", 2.0**-12, tau_times_dt=False, current_gain=False, voltage_gain=False,
+           w_in_gain=False),
+)}
+#: The time steps the usual exporters use, for error messages.
+USUAL_DT_S = {"snnTorch (fixed in its exporter)": 1e-4, "Norse (to_nir's default)": 1e-3,
+              "lava-dl (netx registers)": 2.0**-12}
+
+
 class ApproximationWarning(UserWarning):
     """A NIR parameter was moved onto the chip's grid (the message says by how much)."""
 
@@ -36,6 +90,7 @@ class Context:
     dt_s: float
     discretization: str
     registers: Registers
+    flavor: Flavor = FLAVORS["spec"]
     snapped: list[str] = field(default_factory=list)
 
 
@@ -63,25 +118,42 @@ def collapse(arr: np.ndarray) -> np.ndarray | float:
 
 
 def discrete_decay(tau: float, what: str, ctx: Context) -> float:
-    r"""Discrete decay of a state with time constant ``tau``: :math:`1 - dt/\tau` or :math:`e^{-dt/\tau}`."""
+    r"""Discrete decay of a state with time constant ``tau``: :math:`1 - dt/\tau` or :math:`e^{-dt/\tau}`.
+
+    A flavor with ``tau_times_dt`` reads ``tau`` as :math:`dt\,\tau`; :math:`\tau = \infty` is no
+    decay (1).
+    """
+    if math.isinf(tau) and tau > 0:
+        return 1.0
     if not (math.isfinite(tau) and tau > 0):
-        raise Unsupported(f"{what} = {tau} must be a positive finite time constant")
-    ratio = ctx.dt_s / tau
+        raise Unsupported(f"{what} = {tau} must be a positive time constant")
+    ratio = ctx.dt_s / (tau / ctx.dt_s if ctx.flavor.tau_times_dt else tau)
     return 1.0 - ratio if ctx.discretization == "euler" else math.exp(-ratio)
 
 
-def snap_decay(name: str, what: str, decay: float, offset: int, rng, ctx: Context) -> float:
-    r"""Move ``decay`` onto the grid :math:`m / 2^b` the register ``rng`` can express.
+def _dt_hint(tau: float, lo: float, hi: float, ctx: Context) -> str:
+    """Which of the usual exporters' time steps would put the decay inside ``[lo, hi]``."""
+    fits = [f"{dt:g} s ({who})" for who, dt in USUAL_DT_S.items()
+            if lo <= discrete_decay(tau, "", Context(dt, ctx.discretization, ctx.registers, ctx.flavor)) <= hi]
+    usual = ", ".join(f"{who} {dt:g} s" for who, dt in USUAL_DT_S.items())
+    return (f"it maps under dt = {' or '.join(fits)}: pass that --dt-s" if fits else
+            f"no usual time step maps it ({usual})")
+
+
+def snap_decay(name: str, what: str, tau: float, offset: int, rng, ctx: Context) -> float:
+    r"""The decay of time constant ``tau``, moved onto the grid :math:`m / 2^b` the register ``rng`` can express.
 
     The register is :math:`2^b (1 - d) - \text{offset}` (the chip adds 1 to decayU); the snap
-    error is at most :math:`2^{-(b+1)}`. Outside the register's range is refused.
+    error is at most :math:`2^{-(b+1)}`. Outside the register's range is refused, naming the
+    usual time step under which it would map.
     """
+    decay = discrete_decay(tau, f"tau_{what}", ctx)
     full = 1 << ctx.registers.decay_bits
     register = round(full * (1.0 - decay)) - offset
     if not rng.contains(register):
         lo, hi = (full - rng.max - offset) / full, (full - rng.min - offset) / full
-        raise Unsupported(f"{what} decay {decay:.6g} (dt = {ctx.dt_s:g} s) is outside Loihi's range "
-                           f"[{lo:.6g}, {hi:.6g}]; check dt (pass the exporter's time step)")
+        raise Unsupported(f"{what} decay {decay:.6g} (dt = {ctx.dt_s:g} s, {ctx.flavor.name} flavor) is "
+                          f"outside Loihi's range [{lo:.6g}, {hi:.6g}]; {_dt_hint(tau, lo, hi, ctx)}")
     snapped = (full - register - offset) / full
     if abs(snapped - decay) > 1e-12:
         ctx.snapped.append(f"{name}: {what} decay {decay:.9g} -> {snapped:.9g} "
@@ -89,8 +161,9 @@ def snap_decay(name: str, what: str, decay: float, offset: int, rng, ctx: Contex
     return snapped
 
 
-def refractory_steps(node: nir.NIRNode) -> int:
-    value = (node.metadata or {}).get(REFRACTORY_KEY, 1)
+def refractory_steps(node: nir.NIRNode, default: int) -> int:
+    """The node's ``metadata["refractory_steps"]``, else the flavor's ``default``."""
+    value = (node.metadata or {}).get(REFRACTORY_KEY, default)
     steps = float(np.asarray(value))
     if steps != round(steps) or steps < 1:
         raise Unsupported(f"metadata {REFRACTORY_KEY}={value} must be a positive integer")
@@ -99,7 +172,7 @@ def refractory_steps(node: nir.NIRNode) -> int:
 
 def neuron_node(name: str, node: nir.NIRNode, ctx: Context, *, tau_syn, tau_mem, w_in) -> ir.CubaLIF:
     """Shared mapping of CubaLIF / LIF / IF (``tau_syn`` / ``tau_mem`` None: that state is absent)."""
-    regs = ctx.registers
+    regs, flavor = ctx.registers, ctx.flavor
     if np.any(as_float_array(node.v_reset) != 0):
         raise Unsupported("v_reset must be 0: Loihi resets the voltage to 0 after a spike")
     r = uniform_value("r", node.r)
@@ -107,17 +180,20 @@ def neuron_node(name: str, node: nir.NIRNode, ctx: Context, *, tau_syn, tau_mem,
     if tau_syn is None:
         current_decay, syn_gain = 0.0, 1.0
     else:
-        exact = discrete_decay(uniform_value("tau_syn", tau_syn), "tau_syn", ctx)
-        current_decay, syn_gain = snap_decay(name, "current", exact, 1, regs.decay_u, ctx), 1.0 - exact
+        tau = uniform_value("tau_syn", tau_syn)
+        current_decay = snap_decay(name, "current", tau, 1, regs.decay_u, ctx)
+        syn_gain = 1.0 - discrete_decay(tau, "tau_syn", ctx) if flavor.current_gain else 1.0
     if tau_mem is None:  # IF: v += dt r I, no leak
-        voltage_decay, mem_gain, v_leak = 1.0, ctx.dt_s, 0.0
+        voltage_decay, mem_gain, v_leak = 1.0, ctx.dt_s if flavor.voltage_gain else 1.0, 0.0
     else:
-        exact = discrete_decay(uniform_value("tau_mem", tau_mem), "tau_mem", ctx)
-        voltage_decay, mem_gain = snap_decay(name, "voltage", exact, 0, regs.decay_v, ctx), 1.0 - exact
+        tau = uniform_value("tau_mem", tau_mem)
+        voltage_decay = snap_decay(name, "voltage", tau, 0, regs.decay_v, ctx)
+        mem_gain = 1.0 - discrete_decay(tau, "tau_mem", ctx) if flavor.voltage_gain else 1.0
         v_leak = as_float_array(node.v_leak)
-    gain = syn_gain * uniform_value("w_in", w_in) * mem_gain * r
+    gain = syn_gain * (uniform_value("w_in", w_in) if flavor.w_in_gain else 1.0) * mem_gain * r
     if not (math.isfinite(gain) and gain > 0):
-        raise Unsupported(f"the input gain (1-d_c) w_in (1-d_v) r = {gain:.6g} must be positive and finite")
+        raise Unsupported(f"the input gain g = {gain:.6g} ({flavor.name} flavor) must be positive and finite")
     bias = collapse(mem_gain * v_leak / gain)
+    default = flavor.refractory_cuba if tau_syn is not None else flavor.refractory_lif
     return ir.CubaLIF(current_decay=current_decay, voltage_decay=voltage_decay,
-                      threshold=theta / gain, bias=bias, refractory_steps=refractory_steps(node))
+                      threshold=theta / gain, bias=bias, refractory_steps=refractory_steps(node, default))

@@ -9,6 +9,7 @@ scale), DESIGN section 4:
 
     \\mathrm{vthMant} = \\mathrm{round}(\\theta S 2^{e}), \\qquad
     b_{int} = b\\, S\\, 2^{6 + e} = \\mathrm{biasMant} \\cdot 2^{\\mathrm{biasExp}}
+    \\ \\text{(the smallest biasExp that fits, or the one asked for)}
 
     \\mathrm{decayU} = 4096 (1 - d_c) - 1, \\qquad \\mathrm{decayV} = 4096 (1 - d_v)
 
@@ -42,9 +43,12 @@ class QuantizeOptions:
     """Options of the quantize stage.
 
     ``weight_exponent``: the wgtExp every layer uses (default 0; the chip's range is checked).
+    ``bias_exponent``: the biasExp every biased layer uses (None: the smallest whose mantissa
+    fits, keeping the most bits; lava-dl netx fixes 6, so a netx export needs 6).
     """
 
     weight_exponent: int = 0
+    bias_exponent: int | None = None
 
 
 @dataclass(frozen=True)
@@ -121,21 +125,23 @@ def _choose_scale(weight: np.ndarray, theta_gain: float, uniform: bool,
     return s_vth, "threshold"
 
 
-def _quantize_bias(bias: np.ndarray, state_scale: float, regs: Registers,
+def _quantize_bias(bias: np.ndarray, state_scale: float, regs: Registers, bias_exp: int | None,
                    name: str, problems: list[str]) -> tuple[np.ndarray, int, float]:
-    """``b * state_scale`` as ``biasMant * 2^biasExp`` with the smallest exponent that fits."""
+    """``b * state_scale`` as ``biasMant * 2^biasExp``: the smallest exponent that fits, or ``bias_exp``."""
     if not np.any(bias):
         return np.zeros(0, np.int64), 0, 0.0
     scaled = bias * state_scale
     peak = float(np.max(np.abs(scaled)))
     mant_max = min(regs.bias_mant.max, -regs.bias_mant.min)
-    for exp in range(regs.bias_exp.min, regs.bias_exp.max + 1):
-        if peak / 2**exp <= mant_max:
-            mant = np.round(scaled / 2**exp).astype(np.int64)
+    exps = range(regs.bias_exp.min, regs.bias_exp.max + 1) if bias_exp is None else [bias_exp]
+    for exp in exps:
+        mant = np.round(scaled / 2**exp).astype(np.int64)
+        if np.max(np.abs(mant)) <= mant_max:
             error = float(np.max(np.abs(mant * 2.0**exp - scaled))) / state_scale
             return mant, exp, error
+    asked = "" if bias_exp is None else f" (bias exponent {bias_exp} asked for)"
     problems.append(f"{name}: bias {peak / state_scale:.4g} needs {peak:.0f} state units, more than "
-                    f"biasMant {mant_max} x 2^{regs.bias_exp.max}; lower the bias or raise the threshold")
+                    f"biasMant {mant_max} x 2^{exps[-1]}{asked}; lower the bias or raise the threshold")
     return np.zeros(0, np.int64), 0, 0.0
 
 
@@ -197,7 +203,8 @@ def quantize_layer(layer: ir.SpikingLayer, target: Target,
     if not np.all(np.isfinite(bias)):
         problems.append(f"{layer.neuron_name}: bias has NaN or Inf values")
         bias = np.nan_to_num(bias)
-    bias_mant, bias_exp, bias_error = _quantize_bias(bias, state_scale, regs, layer.neuron_name, problems)
+    bias_mant, bias_exp, bias_error = _quantize_bias(bias, state_scale, regs, options.bias_exponent,
+                                                     layer.neuron_name, problems)
     compartment = CompartmentParams(decay_u, decay_v, vth_mant, int(neuron.refractory_steps),
                                     bias_mant, bias_exp)
     qlayer = QuantizedLayer(name=name, neuron_name=layer.neuron_name, op=type(layer.synapse).__name__,
@@ -223,6 +230,10 @@ def quantize(graph: ir.Graph, target: Target, options: QuantizeOptions | None = 
     # A layer's source is named by its neuron in the IR; in the quantized graph by its layer name.
     layer_of_neuron = {layer.neuron_name: layer.synapse_name for layer in layers}
     problems: list[str] = []
+    bias_range = target.chip.registers.bias_exp
+    if options.bias_exponent is not None and not bias_range.contains(options.bias_exponent):
+        problems.append(f"bias exponent {options.bias_exponent} is outside {bias_range.min}..{bias_range.max}")
+        options = replace(options, bias_exponent=None)
     qlayers, reports = [], []
     for layer in layers:
         qlayer, report = quantize_layer(layer, target, options, problems)
