@@ -226,3 +226,17 @@ def test_cli_exports_netx_from_a_model_file(tmp_path, capsys):
     assert "written as grouped conv layers" in capsys.readouterr().out
     with h5py.File(out, "r") as f:
         assert len(f["layer"]) == 9
+
+
+def test_cli_exports_a_biased_model_with_bias_exponent_6_and_refuses_it_without(tmp_path, capsys):
+    model_file = tmp_path / "biased.py"
+    model_file.write_text("import torch\nimport snncompiler.nn as snn\nfrom torch import nn\nINPUT_SHAPE = (4,)\n"
+                          "def build():\n    torch.manual_seed(0)\n    lif = snn.CubaLIF(bias_shape=(3,))\n"
+                          "    with torch.no_grad():\n        lif.bias.copy_(torch.tensor([0.05, -0.02, 0.1]))\n"
+                          "    return nn.Sequential(snn.Linear(4, 3), lif)\n")
+    out = tmp_path / "b.h5"
+    assert main(["export", str(model_file), "--format", "netx", "-o", str(out)]) == 2
+    assert "--bias-exponent 6" in capsys.readouterr().err and not out.exists()
+    assert main(["export", str(model_file), "--format", "netx", "--bias-exponent", "6", "-o", str(out)]) == 0
+    with h5py.File(out, "r") as f:
+        assert np.count_nonzero(f["layer"]["1"]["bias"][()]) == 3

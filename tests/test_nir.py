@@ -293,3 +293,20 @@ def test_a_graph_without_dt_is_refused_naming_the_usual_time_steps_unless_the_fl
         graph_from_nir(graph, NirOptions(dt_s=1e-3))
     with pytest.raises(ConfigError, match="dt_s .* says dt = 0.001 s but the snntorch exporter says dt = 0.0001"):
         graph_from_nir(graph, NirOptions(dt_s=1e-3, flavor="snntorch"))
+
+
+def test_lava_dl_flavor_reads_the_bridges_registers_back_exactly():
+    # lava-dl's netx-to-NIR bridge (netx/nir.py read_cuba_lif): tau = 1 / register, w_in = tau_syn,
+    # r = 1, v_threshold = vThMant, weights = netx's integer weights; lava-dl itself needs Python < 3.11.
+    i_decay, v_decay, vth = 1024, 128, 300
+    weight = 2 * np.random.default_rng(3).integers(-127, 128, (4, 6))
+    weight[0, 0] = 254
+    cuba = nir.CubaLIF(tau_syn=np.full(4, 1 / i_decay), tau_mem=np.full(4, 1 / v_decay), r=np.ones(4),
+                       v_leak=np.zeros(4), v_threshold=np.full(4, float(vth)), w_in=np.full(4, 1 / i_decay))
+    graph = _chain(nir.Input(np.array([6])), nir.Linear(weight.astype(float)), cuba, metadata={})
+    from snncompiler.passes.quantize import quantize
+    from snncompiler.target import load_target
+    layer = quantize(graph_from_nir(graph, NirOptions(flavor="lava-dl")), load_target("kapoho-bay")).qgraph.layers[0]
+    c = layer.compartment
+    assert (c.decay_u + 1, c.decay_v, c.vth_mant) == (i_decay, v_decay, vth)
+    np.testing.assert_array_equal(layer.weight, weight)

@@ -75,7 +75,6 @@ Every node that does not map is reported, by name and with the reason, in one
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -88,8 +87,8 @@ import numpy as np
 from snncompiler.ir import graph as ir
 from snncompiler.errors import ConfigError, ModelFormatError, UnsupportedLayerError
 from snncompiler.frontends.fold import fold_bare_pools
-from snncompiler.frontends.nir_neurons import (FLAVORS, USUAL_DT_S, ApproximationWarning, Context, Unsupported,
-                                               as_float_array, collapse, neuron_node)
+from snncompiler.frontends.nir_neurons import (FLAVORS, ApproximationWarning, Context, Unsupported,
+                                               as_float_array, collapse, neuron_node, step_seconds)
 from snncompiler.target import load_target
 
 #: One SNN step per millisecond of events (DESIGN section 5): the time step our exporter writes.
@@ -294,28 +293,6 @@ def _attach_biases(nir_graph: nir.NIRGraph, nodes: dict[str, ir.Node], converted
             nodes[succs[0]] = replace(target, bias=collapse(as_float_array(target.bias) + conv.bias))
 
 
-def _step_seconds(metadata: dict | None, options: NirOptions) -> float:
-    """The time step: the graph's ``metadata["dt"]``, ``options.dt_s`` or the flavor's; they must agree."""
-    stored = (metadata or {}).get("dt")
-    given = {"the NIR graph's metadata": None if stored is None else float(np.asarray(stored)),
-             "dt_s (--dt-s)": None if options.dt_s is None else float(options.dt_s),
-             f"the {options.flavor} exporter": FLAVORS[options.flavor].dt_s}
-    given = {who: dt for who, dt in given.items() if dt is not None}
-    if not given:
-        usual = "; ".join(f"{who}: {dt:g} s" for who, dt in USUAL_DT_S.items())
-        raise ConfigError("the NIR graph has no time step (metadata['dt']), and its decays depend on it",
-                          [f"pass the exporter's time step with --dt-s (or `dt_s:` in the recipe's nir "
-                           f"section); usual ones: {usual}", "or name the exporter with --nir-flavor"])
-    (first, dt), *others = given.items()
-    for who, other in others:
-        if not math.isclose(dt, other, rel_tol=1e-9):
-            raise ConfigError(f"{first} says dt = {dt:g} s but {who} says dt = {other:g} s",
-                              ["drop dt_s to use the file's time step, or fix the file's metadata or the flavor"])
-    if not (math.isfinite(dt) and dt > 0):
-        raise ConfigError(f"the time step dt = {dt} s must be positive")
-    return dt
-
-
 def _drop_batch_axis(nir_graph: nir.NIRGraph, nodes: dict[str, ir.Node], edges: list[tuple[str, str]]) -> None:
     """An Input of shape ``(1, *s)`` feeding a node that expects ``s`` takes shape ``s``."""
     for name, node in list(nodes.items()):
@@ -357,7 +334,7 @@ def graph_from_nir(nir_graph: nir.NIRGraph, options: NirOptions | None = None, *
         raise ConfigError(f"discretization {options.discretization!r} is not one of {', '.join(DISCRETIZATIONS)}")
     if options.flavor not in FLAVORS:
         raise ConfigError(f"NIR flavor {options.flavor!r} is not one of {', '.join(FLAVORS)}")
-    ctx = Context(_step_seconds(nir_graph.metadata, options), options.discretization,
+    ctx = Context(step_seconds(nir_graph.metadata, options.dt_s, options.flavor), options.discretization,
                   load_target(target).chip.registers, FLAVORS[options.flavor])
     converted: dict[str, _Converted] = {}
     problems: list[str] = []
@@ -383,6 +360,9 @@ def graph_from_nir(nir_graph: nir.NIRGraph, options: NirOptions | None = None, *
 def read_nir(path, options: NirOptions | None = None, *, target: str = DEFAULT_TARGET) -> ir.Graph:
     """Read a ``.nir`` file into our graph (see :func:`graph_from_nir` for the options).
 
+    NIR's own type check is off: Norse's files (nirtorch) give the Input a batch axis its
+    successor lacks, which it rejects; our graph's shape check names every real mismatch.
+
     Raises
     ------
     ModelFormatError
@@ -392,7 +372,7 @@ def read_nir(path, options: NirOptions | None = None, *, target: str = DEFAULT_T
     if not path.is_file():
         raise ModelFormatError(f"NIR file {path} does not exist")
     try:
-        nir_graph = nir.read(path)
+        nir_graph = nir.read(path, type_check=False)  # our Graph.validate checks shapes, naming each
     except Exception as exc:  # nir.read raises assorted errors (OSError, KeyError, AssertionError)
         raise ModelFormatError(f"{path} is not a NIR file nir.read can load: {type(exc).__name__}: {exc}",
                                ["write it with nir.write(path, graph)"]) from exc

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import nir
 import numpy as np
 
+from snncompiler.errors import ConfigError
 from snncompiler.ir import graph as ir
 from snncompiler.target import Registers
 
@@ -70,6 +71,9 @@ FLAVORS = {flavor.name: flavor for flavor in (
     Flavor("lava-dl", 2.0**-12, tau_times_dt=False, current_gain=False, voltage_gain=False,
            w_in_gain=False),
 )}
+#: Decays this close to a grid point are on it: exporters write float32 (relative error 6e-8
+#: in tau), far below the grid's step of 2^-12.
+FLOAT32_NOISE = 1e-6
 #: The time steps the usual exporters use, for error messages.
 USUAL_DT_S = {"snnTorch (fixed in its exporter)": 1e-4, "Norse (to_nir's default)": 1e-3,
               "lava-dl (netx registers)": 2.0**-12}
@@ -92,6 +96,29 @@ class Context:
     registers: Registers
     flavor: Flavor = FLAVORS["spec"]
     snapped: list[str] = field(default_factory=list)
+
+
+def step_seconds(metadata: dict | None, dt_s: float | None, flavor: str) -> float:
+    """The time step: the graph's ``metadata["dt"]``, ``dt_s`` or the flavor's; where none is
+    given, or two disagree, a :class:`~snncompiler.errors.ConfigError` names the usual ones."""
+    stored = (metadata or {}).get("dt")
+    given = {"the NIR graph's metadata": None if stored is None else float(np.asarray(stored)),
+             "dt_s (--dt-s)": None if dt_s is None else float(dt_s),
+             f"the {flavor} exporter": FLAVORS[flavor].dt_s}
+    given = {who: dt for who, dt in given.items() if dt is not None}
+    if not given:
+        usual = "; ".join(f"{who}: {dt:g} s" for who, dt in USUAL_DT_S.items())
+        raise ConfigError("the NIR graph has no time step (metadata['dt']), and its decays depend on it",
+                          [f"pass the exporter's time step with --dt-s (or `dt_s:` in the recipe's nir "
+                           f"section); usual ones: {usual}", "or name the exporter with --nir-flavor"])
+    (first, dt), *others = given.items()
+    for who, other in others:
+        if not math.isclose(dt, other, rel_tol=1e-9):
+            raise ConfigError(f"{first} says dt = {dt:g} s but {who} says dt = {other:g} s",
+                              ["drop dt_s to use the file's time step, or fix the file's metadata or the flavor"])
+    if not (math.isfinite(dt) and dt > 0):
+        raise ConfigError(f"the time step dt = {dt} s must be positive")
+    return dt
 
 
 def as_float_array(value) -> np.ndarray:
@@ -132,20 +159,24 @@ def discrete_decay(tau: float, what: str, ctx: Context) -> float:
 
 
 def _dt_hint(tau: float, lo: float, hi: float, ctx: Context) -> str:
-    """Which of the usual exporters' time steps would put the decay inside ``[lo, hi]``."""
-    fits = [f"{dt:g} s ({who})" for who, dt in USUAL_DT_S.items()
-            if lo <= discrete_decay(tau, "", Context(dt, ctx.discretization, ctx.registers, ctx.flavor)) <= hi]
+    """Which of the usual exporters' time steps, or which flavor, would put the decay inside ``[lo, hi]``."""
+    def fits(dt: float, flavor: Flavor) -> bool:
+        return lo <= discrete_decay(tau, "", Context(dt, ctx.discretization, ctx.registers, flavor)) <= hi
+    steps = [f"{dt:g} s ({who})" for who, dt in USUAL_DT_S.items() if fits(dt, ctx.flavor)]
+    flavors = [name for name, flavor in FLAVORS.items()
+               if flavor.tau_times_dt != ctx.flavor.tau_times_dt and fits(ctx.dt_s, flavor)]
     usual = ", ".join(f"{who} {dt:g} s" for who, dt in USUAL_DT_S.items())
-    return (f"it maps under dt = {' or '.join(fits)}: pass that --dt-s" if fits else
-            f"no usual time step maps it ({usual})")
+    hints = ([f"it maps under dt = {' or '.join(steps)}: pass that --dt-s"] if steps else []) + \
+        [f"its tau reads as dt * tau (Norse's exporter): try --nir-flavor {name}" for name in flavors]
+    return "; ".join(hints) or f"no usual time step maps it ({usual})"
 
 
 def snap_decay(name: str, what: str, tau: float, offset: int, rng, ctx: Context) -> float:
     r"""The decay of time constant ``tau``, moved onto the grid :math:`m / 2^b` the register ``rng`` can express.
 
     The register is :math:`2^b (1 - d) - \text{offset}` (the chip adds 1 to decayU); the snap
-    error is at most :math:`2^{-(b+1)}`. Outside the register's range is refused, naming the
-    usual time step under which it would map.
+    error is at most :math:`2^{-(b+1)}`; it is reported unless within :data:`FLOAT32_NOISE`.
+    Outside the register's range is refused, naming the usual time step under which it would map.
     """
     decay = discrete_decay(tau, f"tau_{what}", ctx)
     full = 1 << ctx.registers.decay_bits
@@ -155,7 +186,7 @@ def snap_decay(name: str, what: str, tau: float, offset: int, rng, ctx: Context)
         raise Unsupported(f"{what} decay {decay:.6g} (dt = {ctx.dt_s:g} s, {ctx.flavor.name} flavor) is "
                           f"outside Loihi's range [{lo:.6g}, {hi:.6g}]; {_dt_hint(tau, lo, hi, ctx)}")
     snapped = (full - register - offset) / full
-    if abs(snapped - decay) > 1e-12:
+    if abs(snapped - decay) > FLOAT32_NOISE:
         ctx.snapped.append(f"{name}: {what} decay {decay:.9g} -> {snapped:.9g} "
                            f"(error {abs(snapped - decay):.3g})")
     return snapped
