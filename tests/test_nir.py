@@ -310,3 +310,12 @@ def test_lava_dl_flavor_reads_the_bridges_registers_back_exactly():
     c = layer.compartment
     assert (c.decay_u + 1, c.decay_v, c.vth_mant) == (i_decay, v_decay, vth)
     np.testing.assert_array_equal(layer.weight, weight)
+
+
+def test_the_recipe_and_the_nir_reader_do_not_import_torch():
+    import subprocess
+    import sys
+    code = ("import sys, snncompiler.recipe, snncompiler.frontends.nir_import; "
+            "print(sorted(m for m in ('torch', 'matplotlib') if m in sys.modules))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "[]"

@@ -10,9 +10,17 @@
   unpickling), ``.nir``.
 """
 
-from snncompiler.frontends.checkpoint import save_checkpoint
-from snncompiler.frontends.converters import converts
-from snncompiler.frontends.model_files import LoadedModel, load_model
-from snncompiler.frontends.torch_fx import trace
+import importlib
 
-__all__ = ["LoadedModel", "converts", "load_model", "save_checkpoint", "trace"]
+#: Names this package exports and the submodule each lives in, imported on first use (PEP 562),
+#: so that the torch-free readers here (NIR: the recipe takes its options) do not import torch.
+_EXPORTS = {"converts": "converters", "LoadedModel": "model_files", "load_model": "model_files",
+            "save_checkpoint": "checkpoint", "trace": "torch_fx"}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
