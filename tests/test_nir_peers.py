@@ -119,11 +119,33 @@ def _dense(n_in: int, n_out: int, gain: float, shift: float = 0.0) -> torch.nn.L
     return layer
 
 
-def test_snntorch_leaky(tmp_path):
+def _leaky_net() -> torch.nn.Module:
     torch.manual_seed(0)
-    net = torch.nn.Sequential(_dense(20, 12, 3.0, 0.15), _leaky((12,), 0.875),
-                              _dense(12, 4, 2.0, 0.2), _leaky((4,), 0.875))
-    _check(_snntorch_case(net, (20,), tmp_path, 0.3, 0))
+    return torch.nn.Sequential(_dense(20, 12, 3.0, 0.15), _leaky((12,), 0.875),
+                               _dense(12, 4, 2.0, 0.2), _leaky((4,), 0.875))
+
+
+def test_snntorch_leaky(tmp_path):
+    _check(_snntorch_case(_leaky_net(), (20,), tmp_path, 0.3, 0))
+
+
+def test_the_rest_is_quantization_snntorch_with_our_integers_spikes_as_the_chip(tmp_path):
+    # snnTorch's forward pass with the weights and thresholds put back from the quantized layers
+    # (W_int / S, vthMant / S) reproduces the reference simulator up to float32 rounding.
+    net = _leaky_net()
+    path = tmp_path / "leaky.nir"
+    nir.write(path, export_to_nir(net, torch.zeros(1, 20), ignore_dims=[0]))
+    spikes = _input_spikes((20,), 0.3, 0)
+    ours, n_layers = _run_compiled(path, "snntorch", spikes)
+    recipe = resolve_recipe(None, {"model": str(path), "target": "kapoho-bay", "nir.flavor": "snntorch"})
+    layers = compile_recipe(recipe, until="quantize").quantized.qgraph.layers
+    with torch.no_grad():
+        for synapse, neuron, layer in zip(net[0::2], net[1::2], layers):
+            assert layer.wgt_exp == 0 and layer.compartment.decay_v == 512  # beta 0.875 exactly
+            synapse.weight.copy_(torch.from_numpy(layer.weight / layer.scale))
+            neuron.threshold.fill_(layer.compartment.vth_mant / layer.scale)
+    stats = _agreement(ours, _snntorch_forward(net, spikes), n_layers)
+    assert stats["decisions_equal"] and stats["spike_agreement"] >= 0.998, stats
 
 
 def _synaptic_net() -> torch.nn.Module:
