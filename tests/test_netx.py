@@ -147,7 +147,7 @@ def test_a_refractory_2_net_is_refused_because_lava_would_run_it_differently(tmp
 
 def _biased_graph():
     """Linear 12 -> 6 -> 3 with CUBA neurons and per-neuron biases (float)."""
-    from snncompiler import ir
+    from snncompiler.ir import graph as ir
     rng = np.random.default_rng(7)
     nodes = {"x": ir.Input((12,)), "fc1": ir.Linear(rng.normal(0, 0.6, (6, 12))),
              "lif1": ir.CubaLIF(0.75, 0.875, 1.0, bias=rng.uniform(-0.05, 0.1, 6)),

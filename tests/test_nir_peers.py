@@ -54,9 +54,8 @@ def _agreement(ours: np.ndarray, theirs: np.ndarray, n_layers: int) -> dict:
     lagged = ours[n_layers:n_layers + theirs.shape[0]].reshape(theirs.shape)
     matched = int(np.sum(lagged & theirs))
     total = max(int(lagged.sum()), int(theirs.sum()))
-    dec_ours, _ = decide(ours.sum(axis=0))
-    dec_theirs, ties = decide(theirs.sum(axis=0))
-    decided = ~ties  # a sample whose output counts tie in the peer's run has no decision to agree on
+    dec_ours, dec_theirs = decide(ours.sum(axis=0)), decide(theirs.sum(axis=0))
+    decided = dec_theirs >= 0  # a sample whose counts tie in the peer's run has no decision (-1)
     return {"decisions_equal": bool(np.all(dec_ours[decided] == dec_theirs[decided])),
             "decided_samples": int(decided.sum()),
             "spike_agreement": matched / total, "their_spikes": int(theirs.sum()),
@@ -151,7 +150,7 @@ def test_the_rest_is_quantization_snntorch_with_our_integers_spikes_as_the_chip(
 def _synaptic_net() -> torch.nn.Module:
     torch.manual_seed(1)
     return torch.nn.Sequential(_dense(20, 12, 1.2, 0.05), _synaptic((12,), 0.75, 0.875),
-                               _dense(12, 4, 0.8, 0.08), _synaptic((4,), 0.75, 0.875))
+                               _dense(12, 4, 0.4, 0.06), _synaptic((4,), 0.75, 0.875))
 
 
 def test_snntorch_synaptic(tmp_path):
