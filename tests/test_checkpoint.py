@@ -256,6 +256,10 @@ def test_a_declared_network_without_weights_is_seeded(packed, tmp_path, capsys):
         runs.append(json.loads(capsys.readouterr().out))
     assert "network declared in the recipe's network: section with random weights seeded 0" in runs[0]["model"]
     assert runs[0]["layers"] == runs[1]["layers"]
+    assert main(["compile", "--config", str(recipe), "-o", str(tmp_path / "B")]) == 0
+    capsys.readouterr()
+    assert main(["inspect", str(tmp_path / "B")]) == 0
+    assert "model network declared in the recipe, random weights)" in capsys.readouterr().out
 
 
 def test_write_checkpoint_refuses_weights_that_do_not_fit(tmp_path):

@@ -34,8 +34,10 @@ def _report(folder: Path) -> tuple[dict[str, Any], str]:
     report = utilization_report(build.placement)
     report["build"] = {"path": str(folder), "compiler_version": manifest.compiler_version,
                        "schema_version": manifest.schema_version, "inputs": sorted(manifest.inputs)}
-    return report, (f"build {folder} (snnc {manifest.compiler_version}, "
-                    f"model {', '.join(sorted(manifest.inputs))})")
+    model = ", ".join(sorted(manifest.inputs))
+    if manifest.recipe.network is not None:
+        model = "network declared in the recipe, " + (f"weights {model}" if model else "random weights")
+    return report, f"build {folder} (snnc {manifest.compiler_version}, model {model})"
 
 
 def run(args: argparse.Namespace) -> int:
