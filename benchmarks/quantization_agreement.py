@@ -52,7 +52,7 @@ def main() -> None:
     print(f"model: {loaded.source}")
     result = quantize(loaded.graph, target)
     float_model = loaded.module.double().eval()
-    chip_model = chip_equivalent(loaded.module, result, target.chip.registers).eval()
+    chip_model = chip_equivalent(loaded.module, result.qgraph, target.chip.registers).eval()
     n_drain = len(result.qgraph.layers)
     print(f"{'set':<22}{'|dN| mean':>10}{'|dN| max':>9}{'float=chip':>11}{'equiv=chip':>11}"
           f"{'ratio':>7}{'chip ok':>8}{'float ok':>9}")

@@ -17,8 +17,12 @@ from pydantic import BaseModel, ValidationError
 from snncompiler.errors import SnncError
 
 
+#: The safe loader, in C when PyYAML was built with libyaml (ten times faster; same documents).
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def read_yaml_mapping(path: Path, error: type[SnncError], what: str) -> dict[str, Any]:
-    """Parse ``path`` with ``yaml.safe_load``; it must hold a mapping.
+    """Parse ``path`` with the safe loader (:data:`SAFE_LOADER`); it must hold a mapping.
 
     Parameters
     ----------
@@ -34,7 +38,7 @@ def read_yaml_mapping(path: Path, error: type[SnncError], what: str) -> dict[str
     except OSError as exc:
         raise error(f"cannot read {what} {path}: {exc.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=SAFE_LOADER)
     except yaml.YAMLError as exc:
         raise error(f"{path} is not valid YAML: {exc}") from None
     if not isinstance(data, dict):

@@ -98,7 +98,7 @@ def tiny_placement(tables: Tables, target: Target) -> PlacementDoc:
         "compartments": ResourceUse(used=c.compartments.n_compartments, limit=lim.compartments),
         "input_axons": ResourceUse(used=c.input_axons.n_axons, limit=lim.input_axons),
         "output_axons": ResourceUse(used=c.output_axons.n_entries, limit=lim.output_axons),
-        "synapse_memory_words": ResourceUse(used=int(c.synapses.words.sum()),
+        "synapse_words": ResourceUse(used=int(c.synapses.words.sum()),
                                             limit=lim.synapse_memory_words)})
         for c in tables.cores)
     pieces = tuple(PieceDoc(layer=l.name, piece=0, chip=0, core=i, compartment_start=0,

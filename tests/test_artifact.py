@@ -245,9 +245,9 @@ def test_a_core_the_target_lacks_is_refused(tmp_path, parts, target):
     bad = dataclasses.replace(tables, cores=tables.cores[:-1] + (moved,))
     with pytest.raises(ArtifactError, match="fails its index checks against kapoho-bay") as info:
         load(_write(tmp_path / "bad", parts, target, tables=bad))
-    assert "cores/ (chip 0 core 128): no such core on kapoho-bay (2 chips x 128 cores)" in info.value.problems
-    assert ("cores/ (chip 0 core 0) output axons: 18 routes lead to cores the build does not hold"
-            in info.value.problems)
+    problems = info.value.problems
+    assert "core (0, 128) (fc): no such core on kapoho-bay (2 chips x 128 cores)" in problems
+    assert "core (0, 0) (conv) output axons: 18 routes lead to cores the build does not hold" in problems
 
 
 def test_an_address_table_disagreeing_with_the_compartments_is_refused(tmp_path, parts, target):

@@ -104,7 +104,7 @@ def test_heat_map_grid_is_each_cores_binding_fraction(target):
     grid = core_utilization_grid(doc)
     assert grid.shape == (2, 128)
     assert grid[0, 0] == pytest.approx(max(18 / 1024, 12 / 4096, 18 / 4096,
-                                           doc.cores[0].resources["synapse_memory_words"].used / 16384))
+                                           doc.cores[0].resources["synapse_words"].used / 16384))
     assert np.isnan(grid[0, 2:]).all() and np.isnan(grid[1]).all()
 
 

@@ -27,7 +27,7 @@ def layer_outputs(model: nn.Sequential, x: torch.Tensor) -> dict[str, np.ndarray
 
 def assert_same_spikes(model, result, regs, run, x):
     """Every layer, step and neuron of the chip-equivalent float model equals the simulator."""
-    float_out = layer_outputs(chip_equivalent(model, result, regs), torch.from_numpy(x).double())
+    float_out = layer_outputs(chip_equivalent(model, result.qgraph, regs), torch.from_numpy(x).double())
     total = 0
     for layer in result.qgraph.layers:
         chip = run.spikes[layer.name]

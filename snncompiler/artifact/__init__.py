@@ -50,7 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from snncompiler import __version__
-from snncompiler.artifact.checks import placement_problems, table_problems
+from snncompiler.artifact.checks import placement_problems
 from snncompiler.artifact.format import SCHEMA_VERSION, FileEntry, Manifest, PlacementDoc, TargetRecord
 from snncompiler.artifact.io import (
     MANIFEST_NAME, DirectoryReader, DirectoryWriter, encode_json, fingerprint, parse_json,
@@ -62,6 +62,7 @@ from snncompiler.ir.qgraph import QuantizedGraph
 from snncompiler.recipe import Recipe
 from snncompiler.schema import read_yaml_mapping
 from snncompiler.ir.tables import Tables
+from snncompiler.passes.table_checks import table_problems
 from snncompiler.target import Target, resolve_target_path
 
 TARGET_NAME = "target.json"

@@ -174,7 +174,7 @@ def _read_routes(reader: DirectoryReader, folder: str) -> Routes:
 
 
 def read_tables(reader: DirectoryReader, weight_step: int) -> Tables:
-    """Load the tables (array lengths checked; index ranges by :mod:`snncompiler.artifact.checks`)
+    """Load the tables (array lengths checked; index ranges and limits by :mod:`snncompiler.passes.table_checks`)
     of a build for a target whose mixed-sign weight step is ``weight_step``."""
     doc = reader.read_json(TABLES_NAME, TablesDoc)
     check_weight_step(doc.weight_step, weight_step, f"{reader.root / TABLES_NAME}")

@@ -13,7 +13,7 @@ from snncompiler.report.quantization import format_quantization_report, quantiza
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("compile", help="compile a model for a Loihi target")
+    parser = subparsers.add_parser("compile")
     parser.add_argument("model", nargs="?", help="model file: a self-describing checkpoint (snnc train, snnc "
                         "pack), a .py definition, a torch.export archive (any suffix), .nir")
     parser.add_argument("--config", help="YAML recipe; flags given here override it")

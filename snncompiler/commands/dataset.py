@@ -16,7 +16,7 @@ from snncompiler.events.synthetic import SCENARIOS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("dataset", help="make the dodging data set")
+    parser = subparsers.add_parser("dataset")
     sub = parser.add_subparsers(dest="dataset_command", metavar="synth", required=True)
     synth = sub.add_parser("synth", help="render the nine sets of Table 1 with the synthetic "
                                          "event camera")

@@ -22,8 +22,7 @@ WINDOW_MS = 100
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("demo", help="event camera -> KEP -> compiled DodgeNet on the "
-                                                "reference simulator -> dodge actions")
+    parser = subparsers.add_parser("demo")
     parser.add_argument("-o", "--output", default="build/demo", help="work folder (default build/demo)")
     parser.add_argument("--n", type=int, default=16, help="samples per set (default 16)")
     parser.add_argument("--target", default="kapoho-bay")

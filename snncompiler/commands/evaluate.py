@@ -13,16 +13,15 @@ from snncompiler.dodging.evaluate import (EvalTask, compile_dodgenet, evaluate_t
                                           shipped_weights, window_set)
 from snncompiler.dodging.shortcut import fit_position_classifier
 from snncompiler.errors import ConfigError
-from snncompiler.report.dodging import plot_results, result_table
+from snncompiler.dodging.report import plot_results, result_table
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "eval", help="success rate per data set, window and KEP, on the chip and in float",
-        description="Success rates of the compiled DodgeNet per set, window and KEP, and the "
-                    "position-only shortcut check (a logistic regression on event centroid, "
-                    "spread and count per polarity, fitted on the training set's windows; a "
-                    "set it scores above 60% on leaks position).")
+        "eval", description="Success rates of the compiled DodgeNet per set, window and KEP, and the "
+                            "position-only shortcut check (a logistic regression on event centroid, "
+                            "spread and count per polarity, fitted on the training set's windows; a "
+                            "set it scores above 60% on leaks position).")
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--data", help="a data set folder written by `snnc dataset synth`")
     source.add_argument("--synth", type=int, metavar="N",

@@ -22,7 +22,7 @@ FORMATS = ("netx", "nir")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("export", help="write a build or model as Lava netx HDF5 or NIR")
+    parser = subparsers.add_parser("export")
     parser.add_argument("source", help="build directory, or model file (.py, .pt2, .nir)")
     parser.add_argument("--format", choices=FORMATS, required=True, help="netx (HDF5 for lava-dl) or nir")
     parser.add_argument("-o", "--output", required=True, help="file to write")

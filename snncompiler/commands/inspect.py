@@ -18,8 +18,7 @@ from snncompiler.report.utilization import format_text, utilization_report
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "inspect", help="show a build's core placement: utilization per chip, core and layer")
+    parser = subparsers.add_parser("inspect")
     parser.add_argument("build", type=Path, help="build directory written by snnc compile")
     add_format_option(parser)
     parser.set_defaults(func=run)

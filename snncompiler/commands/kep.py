@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from snncompiler.commands import add_format_option, print_json
-from snncompiler.commands.events import _sensor_size, add_reader_options, read_from_args
+from snncompiler.commands.event_options import add_reader_options, read_from_args, sensor_size
 from snncompiler.events.kep import DEFAULT_RADIUS, DEFAULT_TRIES, extract_key_events
 from snncompiler.events.prepare import PAPER_SIZE, cut_windows, resize_events, validate_events
 from snncompiler.events.readers import write_events_npz
@@ -19,10 +19,10 @@ _MAX_DRAWN = 20000
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("kep", help="extract key events (KEP, paper section III-B)")
+    parser = subparsers.add_parser("kep")
     add_reader_options(parser)
     parser.add_argument("-o", "--output", required=True, type=Path, help="output .npz")
-    parser.add_argument("--size", type=_sensor_size, default=PAPER_SIZE, metavar="WxH",
+    parser.add_argument("--size", type=sensor_size, default=PAPER_SIZE, metavar="WxH",
                         help="resize to this grid first (default 128x128, the paper's)")
     parser.add_argument("--window-ms", type=float,
                         help="run KEP on each window of this length (default: whole file)")

@@ -17,9 +17,8 @@ from snncompiler.commands import add_format_option, print_json
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "pack", help="write a self-describing checkpoint (architecture + weights)",
-        description="Describe a model's architecture as plain data and save it with its weights "
-                    "as one checkpoint that `snnc compile` and `snnc verify --model` read alone.")
+        "pack", description="Describe a model's architecture as plain data and save it with its weights "
+                            "as one checkpoint that `snnc compile` and `snnc verify --model` read alone.")
     parser.add_argument("model", help="model definition (.py) or a checkpoint to re-pack")
     parser.add_argument("--weights", help="state_dict checkpoint for a .py model definition "
                                           "(default: <stem>.pt beside it)")

@@ -22,7 +22,7 @@ from snncompiler.runtime.chassis import ChassisLink
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("run", help="the robot loop: stream events in, actions out")
+    parser = subparsers.add_parser("run")
     parser.add_argument("build", help="build directory written by snnc compile")
     parser.add_argument("--source", required=True,
                         help="a recording, udp://HOST:PORT, or camera[:NAME]")

@@ -31,7 +31,7 @@ from snncompiler.sim.reference import ReferenceProgram, ReferenceRun, load_progr
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("simulate", help="run a build's tables on input spikes or events")
+    parser = subparsers.add_parser("simulate")
     parser.add_argument("build", help="build directory written by snnc compile")
     parser.add_argument("--input", required=True, help="spike raster (.npy/.npz) or event file")
     parser.add_argument("--window-ms", type=float,

@@ -11,7 +11,7 @@ from snncompiler.target import list_target_names, load_target
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("targets", help="list the hardware targets, or show one")
+    parser = subparsers.add_parser("targets")
     add_format_option(parser)
     sub = parser.add_subparsers(dest="targets_command", metavar="show")
     show = sub.add_parser("show", help="print one target's every number")

@@ -7,7 +7,6 @@ import importlib.util
 import json
 from pathlib import Path
 
-import torch
 
 from snncompiler.architecture import TimeSpec
 from snncompiler.commands import add_format_option, print_json
@@ -25,12 +24,11 @@ DODGENET_PY = Path(__file__).resolve().parents[2] / "models" / "dodgenet.py"
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "train", help="train DodgeNet on the synthetic balls",
-        description="Train DodgeNet (models/dodgenet.py) on the indoor normal-light balls of a "
-                    "data set: loss Eq. 9, Adam. Writes the best epoch as a self-describing "
-                    "checkpoint (architecture + state_dict, for `snnc compile OUTPUT`) to OUTPUT, "
-                    "a summary to OUTPUT with suffix .json, and every epoch's checkpoint to "
-                    "the checkpoint directory.")
+        "train", description="Train DodgeNet (models/dodgenet.py) on the indoor normal-light balls of a "
+                             "data set: loss Eq. 9, Adam. Writes the best epoch as a self-describing "
+                             "checkpoint (architecture + state_dict, for `snnc compile OUTPUT`) to OUTPUT, "
+                             "a summary to OUTPUT with suffix .json, and every epoch's checkpoint to "
+                             "the checkpoint directory.")
     parser.add_argument("--data", required=True, type=Path,
                         help="data set directory (from `snnc dataset synth`)")
     parser.add_argument("--window", type=int, default=100, choices=sorted(DESIRED_COUNTS),
@@ -71,6 +69,8 @@ def load_dodgenet_module():
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
     config = TrainConfig(window_ms=args.window, epochs=args.epochs, batch=args.batch,
                          lr=args.lr, seed=args.seed, n_train=args.n_train,
                          kep_fraction=args.kep_fraction)

@@ -29,7 +29,7 @@ EXIT_OK, EXIT_MISMATCH = 0, 1
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("verify", help="check a build's tables against its network")
+    parser = subparsers.add_parser("verify")
     parser.add_argument("build", help="build directory written by snnc compile")
     parser.add_argument("--model", help="the float model (.py definition) to compare as well")
     parser.add_argument("--weights", help="state_dict checkpoint for a .py model definition")
@@ -66,7 +66,7 @@ def float_runs(build: Build, model_path: str, weights: str | None, spikes: np.nd
     x = torch.from_numpy(spikes.reshape(spikes.shape[0], spikes.shape[1], *build.tables.input_shape))
     runs = {}
     models = {"float": loaded.module.double(),
-              "chip_equivalent": chip_equivalent(loaded.module, result, build.target.chip.registers)}
+              "chip_equivalent": chip_equivalent(loaded.module, result.qgraph, build.target.chip.registers)}
     for name, module in models.items():
         with torch.no_grad():
             out = module(x.double()).numpy()

@@ -1,7 +1,7 @@
 """The chip's network as a torch model: parameters snapped to the quantization grid, states in
 fixed point.
 
-Given a quantize result, :func:`chip_equivalent` returns a float64 copy of the module in which
+Given the quantized graph, :func:`chip_equivalent` returns a float64 copy of the module in which
 
 .. math::
     W = W_{int} / S, \\quad \\theta = \\mathrm{vthMant} / (S 2^{e}), \\quad
@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from snncompiler.nn.neuron import CubaLIF
-from snncompiler.passes.quantize import QuantizeResult
+from snncompiler.ir.qgraph import QuantizedGraph
 from snncompiler.target import Registers
 
 
@@ -69,10 +69,10 @@ def _configure_neuron(neuron: CubaLIF, layer, regs: Registers) -> None:
             neuron.bias.copy_(_unbroadcast(bias.reshape(layer.out_shape), neuron.bias.shape) / layer.state_scale)
 
 
-def chip_equivalent(module: nn.Module, result: QuantizeResult, regs: Registers) -> nn.Module:
+def chip_equivalent(module: nn.Module, qgraph: QuantizedGraph, regs: Registers) -> nn.Module:
     """A float64 copy of ``module`` that computes what the chip computes (module docstring)."""
     model = copy.deepcopy(module).double()
-    for layer in result.qgraph.layers:
+    for layer in qgraph.layers:
         weight = torch.as_tensor(layer.weight, dtype=torch.float64) / layer.scale
         _snap_synapse(model.get_submodule(layer.name), weight, layer.name)
         neuron = model.get_submodule(layer.neuron_name)

@@ -17,8 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
-import torch.nn.functional as F
+from numpy.lib.stride_tricks import sliding_window_view
 
 from snncompiler.errors import SimulationInputError
 from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
@@ -79,16 +78,40 @@ def synaptic_input(layer: QuantizedLayer, source_spikes: np.ndarray, weight_shif
     ``source_spikes`` is ``[T, B, n_source]``; returns int64 ``[T, B, n_neurons]``.
     """
     steps, batch = source_spikes.shape[:2]
-    weight = torch.from_numpy(synaptic_weight(layer.weight, layer.wgt_exp, weight_shift).astype(np.float64))
-    x = torch.from_numpy(source_spikes[:-1].astype(np.float64))
+    weight = synaptic_weight(layer.weight, layer.wgt_exp, weight_shift).astype(np.float64)
+    x = source_spikes[:-1].astype(np.float64)
     if layer.kind == "conv":
         x = x.reshape((steps - 1) * batch, *layer.in_shape)
-        y = F.conv2d(x, weight, stride=layer.stride, padding=layer.padding, groups=layer.groups)
+        y = conv2d(x, weight, layer.stride, layer.padding, layer.groups)
     else:
         y = x.reshape((steps - 1) * batch, -1) @ weight.T
-    y = y.reshape(steps - 1, batch, layer.n_neurons).numpy().astype(np.int64)
+    y = np.rint(y.reshape(steps - 1, batch, layer.n_neurons)).astype(np.int64)
     q = np.concatenate([np.zeros((1, batch, layer.n_neurons), np.int64), y], axis=0)
     return wrap_signed(q, input_bits)
+
+
+def conv2d(x: np.ndarray, weight: np.ndarray, stride: tuple[int, int], padding: tuple[int, int],
+           groups: int, chunk: int = 64) -> np.ndarray:
+    r"""Grouped 2-d cross-correlation in float64 (torch's ``conv2d`` without a bias).
+
+    .. math:: y[n, o, i, j] = \sum_{c, a, b} W[o, c, a, b]\,
+              x_{pad}[n, g c_g + c, i s_0 + a, j s_1 + b], \quad g = o // (C_o / G)
+
+    ``x`` is ``[N, C, H, W]``, ``weight`` ``[C_o, C / G, k_h, k_w]``; zero padding ``padding``
+    on both sides. Integer-valued inputs whose sums stay below 2^53 give exact results. Works
+    on ``chunk`` samples at a time to bound the memory of the unfolded windows.
+    """
+    c_out, ci_g, kh, kw = weight.shape
+    co_g = c_out // groups
+    xp = np.pad(x, ((0, 0), (0, 0), (padding[0],) * 2, (padding[1],) * 2))
+    windows = sliding_window_view(xp, (kh, kw), axis=(2, 3))[:, :, ::stride[0], ::stride[1]]
+    out = np.empty((x.shape[0], c_out, *windows.shape[2:4]))
+    for lo in range(0, x.shape[0], chunk):
+        for g in range(groups):
+            part = windows[lo:lo + chunk, g * ci_g:(g + 1) * ci_g]
+            out[lo:lo + chunk, g * co_g:(g + 1) * co_g] = np.einsum(
+                "nchwab,ocab->nohw", part, weight[g * co_g:(g + 1) * co_g], optimize=True)
+    return out
 
 
 def run_compartments(q: np.ndarray, constants: CompartmentConstants) -> np.ndarray:
