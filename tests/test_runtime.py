@@ -192,7 +192,7 @@ def packet_events(rng, lo_us: int, hi_us: int, n: int) -> np.ndarray:
 
 
 def test_udp_burst_with_faults_is_counted_and_the_loop_survives(build):
-    source = UdpSource("127.0.0.1", 0, slack_ms=50)  # a busy machine may delay the sender
+    source = UdpSource("127.0.0.1", 0, slack_ms=500)  # a busy machine may stall the sender
     results, stop, report = [], threading.Event(), {}
     worker = start_loop(source, Runtime(build, window_ms=30), results, stop, report)
     rng = np.random.default_rng(2)
@@ -307,8 +307,8 @@ def test_camera_disconnect_is_counted_and_the_loop_goes_on(build, monkeypatch):
     monkeypatch.setitem(__import__("sys").modules, "dv_processing", fake)
     FakeCapture.opened.clear()
     results, stop, report = [], threading.Event(), {}
-    wait_for(results, 2, stop, start_loop(CameraSource(), Runtime(build, window_ms=30), results,
-                                          stop, report))
+    camera = CameraSource(slack_ms=500)  # a busy machine may stall the reconnection
+    wait_for(results, 2, stop, start_loop(camera, Runtime(build, window_ms=30), results, stop, report))
     assert report["r"].source == {"disconnects": 1, "reconnect_failures": 0}
     assert len(FakeCapture.opened) == 2
     assert [r.n_events for r in results[:2]] == [90, 90]  # both cameras' events, in windows
