@@ -11,6 +11,7 @@ used vs limit) and what to do about it. Code never branches on an error's text.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import Any
 
 
 class SnncError(Exception):
@@ -63,6 +64,22 @@ class QuantizationError(SnncError):
 
 class ResourceLimitError(SnncError):
     """The network does not fit the target's cores or chips."""
+
+
+class PlacementError(ResourceLimitError):
+    """The partitioned network needs more cores than the board has.
+
+    Carries what was tried, so a placement report can be written on failure:
+    ``partitioning`` (the :class:`~snncompiler.ir.partitioning.Partitioning`) and
+    ``placement`` (the partial :class:`~snncompiler.ir.placement.Placement`: cores beyond
+    the board at chip ``-1``).
+    """
+
+    def __init__(self, summary: str, problems: Iterable[str] = (), *, placement: Any,
+                 partitioning: Any) -> None:
+        super().__init__(summary, problems)
+        self.placement = placement
+        self.partitioning = partitioning
 
 
 class ArtifactError(SnncError):

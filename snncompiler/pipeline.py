@@ -22,7 +22,7 @@ import numpy as np
 
 from snncompiler.artifact import failure_report_dir, write_build, write_failure_report
 from snncompiler.artifact.placement_doc import placement_doc
-from snncompiler.errors import ConfigError, ResourceLimitError
+from snncompiler.errors import ConfigError, PlacementError
 from snncompiler.frontends.checkpoint import load_declared
 from snncompiler.frontends.model_files import LoadedModel, load_model
 from snncompiler.ir.partitioning import Partitioning
@@ -69,15 +69,14 @@ def _place_or_report(partitioning: Partitioning, target: Target, output: Path | 
     """Place, or write the failed placement's report beside ``output`` and re-raise saying where."""
     try:
         return place(partitioning, target)
-    except ResourceLimitError as exc:
+    except PlacementError as exc:
         if output is None:
             raise
-        tried = getattr(exc, "placement", None)
-        locations = None if tried is None else np.stack([tried.chip, tried.core], axis=1)
-        doc = placement_doc(getattr(exc, "partitioning", None), target,
-                            locations, error=exc.message)
+        locations = np.stack([exc.placement.chip, exc.placement.core], axis=1)
+        doc = placement_doc(exc.partitioning, target, locations, error=exc.message)
         report = write_failure_report(failure_report_dir(output), doc, render_html(doc, target))
-        raise ResourceLimitError(exc.summary, [*exc.problems, f"placement report written to {report}"]) from None
+        raise PlacementError(exc.summary, [*exc.problems, f"placement report written to {report}"],
+                             placement=exc.placement, partitioning=exc.partitioning) from None
 
 
 def load_network(recipe: Recipe) -> LoadedModel:
@@ -103,14 +102,14 @@ def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
     window = None if loaded.architecture is None else loaded.architecture.time
     recipe = recipe.model_copy(update={"time": recipe.time.with_model_window(window)})
     quantized = _timed("quantize", progress, seconds, quantize, loaded.graph, target,
-                       recipe.quantization.to_stage())
+                       recipe.quantization)
     outcome = CompileOutcome(recipe=recipe, target=target, loaded=loaded, quantized=quantized,
                              stage_seconds=seconds)
     if until == "quantize":
         return outcome
     qgraph = quantized.qgraph
     outcome.partitioning = _timed("partition", progress, seconds, partition, qgraph, target,
-                                  recipe.partition.to_stage())
+                                  recipe.partition)
     check_partitioning(outcome.partitioning)
     if until == "partition":
         return outcome

@@ -40,19 +40,17 @@ import os
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from pydantic import Field, ValidationInfo, field_validator
 
 from snncompiler.architecture import Architecture, TimeSpec
 from snncompiler.errors import ConfigError
 from snncompiler.frontends.nir_import import NirOptions as StageNirOptions
 from snncompiler.frontends.nir_neurons import FLAVORS
-from snncompiler.passes.partition import PartitionOptions as StagePartitionOptions
-from snncompiler.passes.quantize import QuantizeOptions as StageQuantizeOptions
-from snncompiler.schema import read_yaml_mapping, validate_model
+from snncompiler.passes.partition import PartitionOptions
+from snncompiler.passes.quantize import QuantizeOptions
+from snncompiler.schema import StrictOptions, read_yaml_mapping, validate_model
 
-_STAGE_PARTITION = StagePartitionOptions()
 _STAGE_NIR = StageNirOptions()
-_STAGE_QUANTIZE = StageQuantizeOptions()
 
 #: Input steps of a run when neither the recipe nor the model says (the paper's W = 30 ms).
 DEFAULT_STEPS = 30
@@ -60,11 +58,7 @@ DEFAULT_STEPS = 30
 PATH_KEYS = ("model", "weights", "output")
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-
-class TimeOptions(_Strict):
+class TimeOptions(StrictOptions):
     """The run a build is meant for: ``steps`` input steps, then ``drain_steps`` more.
 
     ``steps`` None (not given) is resolved when the model is loaded
@@ -88,7 +82,7 @@ class TimeOptions(_Strict):
         return n_layers if self.drain_steps is None else self.drain_steps
 
 
-class NirOptions(_Strict):
+class NirOptions(StrictOptions):
     """How a ``.nir`` model file is read (see :class:`snncompiler.frontends.nir_import.NirOptions`,
     whose defaults these are): its time step and its exporter's conventions."""
 
@@ -100,37 +94,7 @@ class NirOptions(_Strict):
         return StageNirOptions(dt_s=self.dt_s, flavor=self.flavor)
 
 
-class QuantizeOptions(_Strict):
-    """Quantize-stage options (see :class:`snncompiler.passes.quantize.QuantizeOptions`, whose
-    defaults these are): the weight exponent ``wgtExp`` every layer uses (DESIGN 4: prefer >= 0,
-    a negative exponent loses bits on the chip) and the bias exponent ``biasExp`` of every biased
-    layer (None: the smallest that fits; 6 for netx); the quantize stage checks the ranges."""
-
-    weight_exponent: int = _STAGE_QUANTIZE.weight_exponent
-    bias_exponent: int | None = _STAGE_QUANTIZE.bias_exponent
-
-    def to_stage(self) -> StageQuantizeOptions:
-        """The options as the quantize stage takes them."""
-        return StageQuantizeOptions(weight_exponent=self.weight_exponent, bias_exponent=self.bias_exponent)
-
-
-class PartitionOptions(_Strict):
-    """The partition stage's search settings (see
-    :class:`snncompiler.passes.partition.PartitionOptions`, whose defaults these are)."""
-
-    headroom: list[Annotated[float, Field(gt=0, le=1)]] = Field(
-        default_factory=lambda: list(_STAGE_PARTITION.headroom), min_length=1)
-    granularity: list[Annotated[int, Field(ge=0, le=8)]] = Field(
-        default_factory=lambda: list(_STAGE_PARTITION.granularity), min_length=1)
-    tolerance: float = Field(default=_STAGE_PARTITION.tolerance, ge=0)
-
-    def to_stage(self) -> StagePartitionOptions:
-        """The options as the partition stage takes them."""
-        return StagePartitionOptions(headroom=tuple(self.headroom), granularity=tuple(self.granularity),
-                                     tolerance=self.tolerance)
-
-
-class Recipe(_Strict):
+class Recipe(StrictOptions):
     """A resolved compile recipe (paths already joined to the recipe's folder); the network
     is ``model`` or ``network``, exactly one of them."""
 

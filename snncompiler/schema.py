@@ -12,13 +12,23 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from snncompiler.errors import SnncError
 
 
 #: The safe loader, in C when PyYAML was built with libyaml (ten times faster; same documents).
 SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class StrictOptions(BaseModel):
+    """Base of every options model: frozen, unknown keys refused, no silent type coercion.
+
+    A stage's options are one such model, used by the stage itself and embedded as they are
+    in the recipe (:class:`snncompiler.recipe.Recipe`) and hence in a build's manifest.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 def read_yaml_mapping(path: Path, error: type[SnncError], what: str) -> dict[str, Any]:

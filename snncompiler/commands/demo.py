@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
         progress(f"[snnc] rendering {args.n} samples of {name} (seed {args.seed}) ...")
         samples = synthesize_set(name, args.n, args.seed)
         progress(f"[snnc] KEP and reference simulation of {name} ...")
-        result = evaluate_set(program, model, samples, WINDOW_MS, use_kep=True, seed=args.seed)
+        result = evaluate_set(program, model, samples, WINDOW_MS, use_kep=True, seed=args.seed,
+                              drain_steps=compiled.drain_steps)
         actions = [decode_action(c, n_true) for c in result.chip_counts]
         rows.append((result, actions))
     measured = program.target.measured

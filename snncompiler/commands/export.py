@@ -50,7 +50,7 @@ def _quantized(args: argparse.Namespace):
         return load(args.source).qgraph
     from snncompiler.passes.quantize import quantize
     from snncompiler.target import load_target
-    return quantize(_load_graph(args), load_target(args.target), _options(args).quantization.to_stage()).qgraph
+    return quantize(_load_graph(args), load_target(args.target), _options(args).quantization).qgraph
 
 
 def run(args: argparse.Namespace) -> int:

@@ -62,7 +62,7 @@ def float_runs(build: Build, model_path: str, weights: str | None, spikes: np.nd
     if loaded.module is None:
         raise ConfigError(f"{model_path} has no torch module to run",
                           ["give the .py model definition (and --weights)"])
-    result = quantize(loaded.graph, build.target, build.manifest.recipe.quantization.to_stage())
+    result = quantize(loaded.graph, build.target, build.manifest.recipe.quantization)
     x = torch.from_numpy(spikes.reshape(spikes.shape[0], spikes.shape[1], *build.tables.input_shape))
     runs = {}
     models = {"float": loaded.module.double(),

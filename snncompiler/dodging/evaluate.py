@@ -114,19 +114,24 @@ def chip_counts(program: ReferenceProgram, samples: SampleSet, window_ms: float,
 
 def evaluate_set(program: ReferenceProgram, model: nn.Module | None, samples: SampleSet,
                  window_ms: int, use_kep: bool, seed: int = 0,
-                 shortcut: PositionClassifier | None = None) -> SetResult:
+                 shortcut: PositionClassifier | None = None,
+                 drain_steps: int | None = None) -> SetResult:
     """Chip (and float, when ``model`` is given; position-only, when ``shortcut`` is given)
-    success on one set (module docstring)."""
+    success on one set (module docstring); ``drain_steps`` after each window (the build's
+    recipe's, :attr:`CompiledNetwork.drain_steps`; None: one per layer)."""
     windowed = window_set(samples, window_ms, use_kep, seed)
     raw = window_set(samples, window_ms, False) if use_kep else windowed
-    n_drain = len(program.tables.layers)
+    n_layers = len(program.tables.layers)
+    n_drain = n_layers if drain_steps is None else drain_steps
     counts, energy_uj = chip_counts(program, windowed, window_ms, n_drain)
     labels = samples.labels
     chip_decision = decide(counts)
     float_success = agreement = None
     if model is not None:
-        if count_spiking_layers(model) != n_drain:
-            raise ValueError("the float model and the build have different layer counts")
+        if count_spiking_layers(model) != n_layers:
+            raise ConfigError(f"the float model has {count_spiking_layers(model)} spiking layers, "
+                              f"the build {n_layers}",
+                              ["give the weights the build was compiled from"])
         float_decision = decide(output_counts(model, windowed, window_ms))
         float_success = float((float_decision == labels).mean())
         agreement = float((float_decision == chip_decision).mean())
@@ -157,7 +162,12 @@ class CompiledNetwork:
 
     build: Build
     program: ReferenceProgram
-    model: nn.Module
+    model: nn.Module | None
+
+    @property
+    def drain_steps(self) -> int:
+        """The drain steps the build's recipe asks for after each window."""
+        return self.build.manifest.recipe.time.drain_steps_for(len(self.build.tables.layers))
 
 
 def compile_dodgenet(weights: Path, target: str, output: Path,
@@ -193,11 +203,11 @@ class EvalTask:
     shortcut: PositionClassifier | None = None
 
 
-#: Per process: build folder -> (reference program, float model), loaded once.
-_NETWORKS: dict[Path, tuple[ReferenceProgram, nn.Module | None]] = {}
+#: Per process: build folder -> its network (the float model only when asked for), loaded once.
+_NETWORKS: dict[Path, CompiledNetwork] = {}
 
 
-def _single_thread(networks: dict[Path, tuple[ReferenceProgram, nn.Module | None]]) -> None:
+def _single_thread(networks: dict[Path, CompiledNetwork]) -> None:
     """Worker set-up: torch on one thread (so float results do not depend on ``jobs``) and
     the networks the parent already holds (empty in a fresh worker)."""
     import torch
@@ -205,11 +215,11 @@ def _single_thread(networks: dict[Path, tuple[ReferenceProgram, nn.Module | None
     _NETWORKS.update(networks)
 
 
-def _network(task: EvalTask) -> tuple[ReferenceProgram, nn.Module | None]:
+def _network(task: EvalTask) -> CompiledNetwork:
     if task.build_dir not in _NETWORKS:
         build = load(task.build_dir)
         model = load_model(DEFINITION, weights=task.weights).module if task.with_float else None
-        _NETWORKS[task.build_dir] = (load_program(build.tables, build.target), model)
+        _NETWORKS[task.build_dir] = CompiledNetwork(build, load_program(build.tables, build.target), model)
     return _NETWORKS[task.build_dir]
 
 
@@ -223,9 +233,10 @@ def task_samples(task: EvalTask) -> SampleSet:
 
 def run_task(task: EvalTask) -> SetResult:
     """Evaluate one task (in whichever process holds it)."""
-    program, model = _network(task)
-    return evaluate_set(program, model if task.with_float else None, task_samples(task),
-                        task.window_ms, task.kep, task.seed, task.shortcut)
+    network = _network(task)
+    return evaluate_set(network.program, network.model if task.with_float else None,
+                        task_samples(task), task.window_ms, task.kep, task.seed, task.shortcut,
+                        drain_steps=network.drain_steps)
 
 
 def evaluate_tasks(tasks: list[EvalTask], jobs: int,
@@ -235,6 +246,5 @@ def evaluate_tasks(tasks: list[EvalTask], jobs: int,
     ``compiled`` (build folder -> network) saves this process from re-loading builds it
     has just made; workers load each build once from its folder.
     """
-    held = {path: (net.program, net.model) for path, net in (compiled or {}).items()}
     return ordered_map(run_task, tasks, jobs, initializer=_single_thread,
-                       initargs=(held if jobs == 1 else {},))
+                       initargs=(dict(compiled or {}) if jobs == 1 else {},))

@@ -145,7 +145,10 @@ class Piece:
     rows: tuple[int, int]
     cols: tuple[int, int]
     usage: tuple[int, ...]
-    profile: tuple[int, int, int, int]
+    compartment_profile: int
+    """The layer's compartment profile id (layers with equal registers share one)."""
+    threshold_profile: int
+    """The layer's threshold profile id (layers with equal ``vthMant`` share one)."""
     binding: str
 
     @property

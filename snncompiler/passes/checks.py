@@ -36,8 +36,9 @@ def check_partitioning(partitioning: Partitioning) -> None:
             if u > partitioning.limits[r]:
                 problems.append(f"core {core.index}: {r} {int(u)} used, limit {partitioning.limits[r]}")
         layers = {partitioning.pieces[p].layer for p in core.pieces}
-        for r, k in (("compartment_profiles", 0), ("threshold_profiles", 1)):
-            n = len({partitioning.pieces[p].profile[k] for p in core.pieces})
+        for r, field in (("compartment_profiles", "compartment_profile"),
+                         ("threshold_profiles", "threshold_profile")):
+            n = len({getattr(partitioning.pieces[p], field) for p in core.pieces})
             if n > partitioning.limits[r]:
                 problems.append(f"core {core.index} ({', '.join(sorted(layers))}): {r} {n} used, "
                                 f"limit {partitioning.limits[r]}")

@@ -19,9 +19,10 @@ after merging, its distinct synapse lists, one output axon per neuron with a con
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+from pydantic import Field
 
 from snncompiler.ir.partitioning import (ADDITIVE, RESOURCES, CoreUsage, LayerPartition, LowerBound,
                                          Partitioning, Piece, Tiling)
@@ -29,11 +30,11 @@ from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
 from snncompiler.passes.layout import grid_shape
 from snncompiler.passes.pack import pack_pieces, piece_traffic
 from snncompiler.passes.tiling import TilingChoice, TilingEvaluator, choose_tiling, core_limits, layer_layout
+from snncompiler.schema import StrictOptions
 from snncompiler.target import Target
 
 
-@dataclass(frozen=True)
-class PartitionOptions:
+class PartitionOptions(StrictOptions):
     """Search settings of the partition stage.
 
     ``headroom``: fractions of the non-compartment limits a layer's tiles may fill (leaving
@@ -43,9 +44,11 @@ class PartitionOptions:
     and the one with the fewest cores wins.
     """
 
-    headroom: tuple[float, ...] = (1.0, 0.9, 0.8)
-    granularity: tuple[int, ...] = (0, 1, 2, 3)
-    tolerance: float = 0.02
+    headroom: tuple[Annotated[float, Field(gt=0, le=1)], ...] = Field(
+        default=(1.0, 0.9, 0.8), min_length=1, strict=False)
+    granularity: tuple[Annotated[int, Field(ge=0, le=8)], ...] = Field(
+        default=(0, 1, 2, 3), min_length=1, strict=False)
+    tolerance: float = Field(default=0.02, ge=0)
 
 
 def _profile_ids(layers: list[QuantizedLayer]) -> tuple[np.ndarray, np.ndarray]:
@@ -110,11 +113,10 @@ def _pieces(qgraph: QuantizedGraph, choices: dict[int, TilingChoice], fanouts: d
         for tile in np.flatnonzero(choice.usage[:, 0]):
             ch, rows, cols = choice.tiling.block(int(tile))
             frac = choice.usage[tile] / limit
-            c = layer.compartment
             pieces.append(Piece(len(pieces), layer.name, index, int(tile), ch, rows, cols,
                                 tuple(int(u) for u in choice.usage[tile]),
-                                (int(cp[index]), int(tp[index]), int(c.vth_mant), int(c.decay_u)),
-                                ADDITIVE[int(np.argmax(frac))]))
+                                compartment_profile=int(cp[index]), threshold_profile=int(tp[index]),
+                                binding=ADDITIVE[int(np.argmax(frac))]))
             ids.append(pieces[-1].piece_id)
         total = (choice.usage / limit).sum(axis=0)
         layer_parts.append(LayerPartition(layer.name, layer.kind, layer.source, choice.tiling, choice.layout,
@@ -128,9 +130,9 @@ def _core_usage(pieces: list[Piece], packed: list[list[int]], limits: dict[str, 
         members = sorted(members, key=lambda p: (pieces[p].layer_index, pieces[p].tile))
         used = np.sum([pieces[p].usage for p in members], axis=0)
         report = {r: (int(u), limits[r]) for r, u in zip(ADDITIVE, used)}
-        report["compartment_profiles"] = (len({pieces[p].profile[0] for p in members}),
+        report["compartment_profiles"] = (len({pieces[p].compartment_profile for p in members}),
                                           limits["compartment_profiles"])
-        report["threshold_profiles"] = (len({pieces[p].profile[1] for p in members}),
+        report["threshold_profiles"] = (len({pieces[p].threshold_profile for p in members}),
                                         limits["threshold_profiles"])
         cores.append(CoreUsage(index, tuple(members), report))
     return tuple(cores)
@@ -156,16 +158,16 @@ def partition(qgraph: QuantizedGraph, target: Target, options: PartitionOptions 
         choices, fanouts = _choose_all(evaluator, headroom, granularity, options.tolerance)
         pieces, layer_parts = _pieces(qgraph, choices, fanouts, limits)
         usage = np.array([p.usage for p in pieces], dtype=np.int64)
-        profile = np.array([p.profile[0] for p in pieces])
-        threshold = np.array([p.profile[1] for p in pieces])
+        profile = np.array([p.compartment_profile for p in pieces])
+        threshold = np.array([p.threshold_profile for p in pieces])
         packed = pack_pieces(usage, profile, threshold, limits)
         key = (len(packed), len(pieces))
         if best is None or key < best[0]:
             best = (key, pieces, layer_parts, packed)
     _, pieces, layer_parts, packed = best
     usage = np.array([p.usage for p in pieces], dtype=np.int64)
-    local = pack_pieces(usage, np.array([p.profile[0] for p in pieces]),
-                        np.array([p.profile[1] for p in pieces]), limits,
+    local = pack_pieces(usage, np.array([p.compartment_profile for p in pieces]),
+                        np.array([p.threshold_profile for p in pieces]), limits,
                         piece_traffic(pieces, layer_parts))
     if len(local) <= len(packed):
         best = (best[0], pieces, layer_parts, local)

@@ -15,7 +15,7 @@ wins; then each pair of chips that exchanges routes is improved by Kernighan-Lin
 follow the best fill order's sequence.
 
 A network that needs more cores than the target has raises
-:class:`~snncompiler.errors.ResourceLimitError` naming the binding resource, how far over it
+:class:`~snncompiler.errors.PlacementError` naming the binding resource, how far over it
 is and which shipped targets would fit; the error carries ``placement`` (the partial
 placement: cores beyond the board get chip ``-1``) and ``partitioning`` so a placement report
 can be written on failure.
@@ -27,8 +27,8 @@ import networkx as nx
 import numpy as np
 import pymetis
 
-from snncompiler.errors import ResourceLimitError
-from snncompiler.ir.partitioning import RESOURCES, Partitioning
+from snncompiler.errors import PlacementError
+from snncompiler.ir.partitioning import ADDITIVE, Partitioning
 from snncompiler.ir.placement import Placement
 from snncompiler.passes.pack import piece_traffic
 from snncompiler.target import Target, list_target_names, load_target
@@ -94,11 +94,11 @@ def _fitting_targets(n_cores: int, target: Target) -> list[str]:
     return [name for _, name in sorted(fits)]
 
 
-def _too_big(partitioning: Partitioning, target: Target, placement: Placement) -> ResourceLimitError:
+def _too_big(partitioning: Partitioning, target: Target, placement: Placement) -> PlacementError:
     """The error for a network over the board: the resource fullest after splitting (its
     duplicated totals over the cores) against the board's capacity, and targets that fit."""
     n, have = partitioning.n_cores, target.n_cores
-    used = {r: sum(c.usage[r][0] for c in partitioning.cores) for r in RESOURCES[:4]}
+    used = {r: sum(c.usage[r][0] for c in partitioning.cores) for r in ADDITIVE}
     board = {r: partitioning.limits[r] * have for r in used}
     binding = max(used, key=lambda r: used[r] / board[r])
     lb_total = partitioning.lower_bound.per_resource[binding][0]
@@ -110,10 +110,8 @@ def _too_big(partitioning: Partitioning, target: Target, placement: Placement) -
     fits = _fitting_targets(n, target)
     problems.append(f"targets that would fit: {', '.join(fits)}" if fits else
                     "no shipped target is big enough: make the network smaller")
-    error = ResourceLimitError(f"the network does not fit {target.name}", problems)
-    error.placement = placement
-    error.partitioning = partitioning
-    return error
+    return PlacementError(f"the network does not fit {target.name}", problems, placement=placement,
+                          partitioning=partitioning)
 
 
 def _orders(partitioning: Partitioning, traffic: np.ndarray) -> list[np.ndarray]:

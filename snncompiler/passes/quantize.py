@@ -35,11 +35,11 @@ import numpy as np
 from snncompiler.ir import graph as ir
 from snncompiler.errors import QuantizationError
 from snncompiler.ir.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
+from snncompiler.schema import StrictOptions
 from snncompiler.target import Registers, Target
 
 
-@dataclass(frozen=True)
-class QuantizeOptions:
+class QuantizeOptions(StrictOptions):
     """Options of the quantize stage.
 
     ``weight_exponent``: the wgtExp every layer uses (default 0; the chip's range is checked).

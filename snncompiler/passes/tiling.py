@@ -126,7 +126,7 @@ class TilingEvaluator:
             self.cache[key] = (layout, usage, tiling.tile_of_neurons(), src_axons)
         layout, usage, tile_of, src_axons = self.cache[key]
         usage = usage.copy()
-        usage[:, 2] = np.bincount(tile_of, fanout, tiling.n_tiles).astype(np.int64)
+        usage[:, ADDITIVE.index("output_axons")] = np.bincount(tile_of, fanout, tiling.n_tiles).astype(np.int64)
         score = float((usage / self.limit).max(axis=1).sum() + src_axons / self.limits["output_axons"]
                       + _TILE_COST * tiling.n_tiles)
         return TilingChoice(tiling, layout, usage, score)
