@@ -180,6 +180,7 @@ def light_inputs(tmp_path_factory):
     ["simulate", "{build}", "--input", "{folder}/raster.npy"], ["verify", "{build}", "--samples", "2"],
     ["events", "info", "{folder}/ev.npz"],
     ["kep", "{folder}/ev.npz", "-o", "{folder}/key.npz", "--size", "64x48"],
+    ["run", "{build}", "--source", "{folder}/ev.npz", "--window-ms", "50", "--speed", "0"],
 ], ids=lambda c: " ".join(c[:2]))
 def test_light_commands_import_neither_torch_nor_matplotlib(command, light_inputs):
     folder, build = light_inputs
