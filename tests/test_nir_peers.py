@@ -51,19 +51,21 @@ def _run_compiled(path, flavor: str, spikes: np.ndarray, dt_s: float | None = No
 
 def _agreement(ours: np.ndarray, theirs: np.ndarray, n_layers: int) -> dict:
     """Decisions and output spikes of ours (lagged by ``n_layers``) against theirs."""
-    lagged = ours[n_layers:n_layers + theirs.shape[0]].reshape(theirs.shape)
-    matched = int(np.sum(lagged & theirs))
+    lagged = ours[n_layers:n_layers + theirs.shape[0]].reshape(theirs.shape).astype(bool)
+    theirs_on = theirs.astype(bool)
+    matched = int(np.sum(lagged & theirs_on))
     total = max(int(lagged.sum()), int(theirs.sum()))
     dec_ours, dec_theirs = decide(ours.sum(axis=0)), decide(theirs.sum(axis=0))
     decided = dec_theirs >= 0  # a sample whose counts tie in the peer's run has no decision (-1)
     return {"decisions_equal": bool(np.all(dec_ours[decided] == dec_theirs[decided])),
             "decided_samples": int(decided.sum()),
             "spike_agreement": matched / total, "their_spikes": int(theirs.sum()),
-            "only_ours": int(np.sum(lagged & ~theirs)), "only_theirs": int(np.sum(theirs & ~lagged)),
+            "only_ours": int(np.sum(lagged & ~theirs_on)), "only_theirs": int(np.sum(theirs_on & ~lagged)),
             "after_their_run": int(ours[n_layers + theirs.shape[0]:].sum())}
 
 
 def _check(stats: dict) -> None:
+    print(stats)  # shown with pytest -s: the figures the closing note quotes
     assert stats["their_spikes"] > 5 * N_SAMPLES, f"too few output spikes to compare: {stats}"
     assert stats["decided_samples"] >= 8, f"too few samples with a decision: {stats}"
     assert stats["decisions_equal"], stats
