@@ -83,7 +83,7 @@ def load_network(recipe: Recipe) -> LoadedModel:
     """The recipe's network: its model file, or its declared ``network`` with its weights."""
     if recipe.network is not None:
         return load_declared(recipe.network, recipe.weights_path, "the recipe's network: section")
-    return load_model(recipe.model_path, weights=recipe.weights_path, nir_options=recipe.nir.to_stage())
+    return load_model(recipe.model_path, weights=recipe.weights_path, nir_options=recipe.nir)
 
 
 def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],

@@ -15,6 +15,7 @@ A recipe (``models/dodgenet.yaml`` is the shipped example)::
     nir:                          # only for a .nir model file
       dt_s: null                  # seconds per step; null: the file's or the flavor's (else refused)
       flavor: spec                # exporter conventions: spec, snntorch, norse, lava-dl
+      discretization: euler       # decay from tau: euler (1 - dt/tau) or exp (e^(-dt/tau))
     quantization:
       weight_exponent: 0          # wgtExp of every layer (>= 0 keeps every bit)
       bias_exponent: null         # biasExp of every biased layer; null: the smallest that fits
@@ -38,19 +39,16 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 from pydantic import Field, ValidationInfo, field_validator
 
 from snncompiler.architecture import Architecture, TimeSpec
 from snncompiler.errors import ConfigError
-from snncompiler.frontends.nir_import import NirOptions as StageNirOptions
-from snncompiler.frontends.nir_neurons import FLAVORS
+from snncompiler.frontends.nir_import import NirOptions
 from snncompiler.passes.partition import PartitionOptions
 from snncompiler.passes.quantize import QuantizeOptions
 from snncompiler.schema import StrictOptions, read_yaml_mapping, validate_model
-
-_STAGE_NIR = StageNirOptions()
 
 #: Input steps of a run when neither the recipe nor the model says (the paper's W = 30 ms).
 DEFAULT_STEPS = 30
@@ -80,18 +78,6 @@ class TimeOptions(StrictOptions):
     def drain_steps_for(self, n_layers: int) -> int:
         """Drain steps of a run: as given, or one per layer (each hop costs a step)."""
         return n_layers if self.drain_steps is None else self.drain_steps
-
-
-class NirOptions(StrictOptions):
-    """How a ``.nir`` model file is read (see :class:`snncompiler.frontends.nir_import.NirOptions`,
-    whose defaults these are): its time step and its exporter's conventions."""
-
-    dt_s: Annotated[float, Field(gt=0, strict=False)] | None = _STAGE_NIR.dt_s
-    flavor: Literal[tuple(FLAVORS)] = _STAGE_NIR.flavor  # type: ignore[valid-type]
-
-    def to_stage(self) -> StageNirOptions:
-        """The options as the NIR reader takes them."""
-        return StageNirOptions(dt_s=self.dt_s, flavor=self.flavor)
 
 
 class Recipe(StrictOptions):

@@ -40,7 +40,7 @@ def _options(args: argparse.Namespace) -> Recipe:
 
 def _load_graph(args: argparse.Namespace):
     from snncompiler.frontends.model_files import load_model
-    return load_model(args.source, weights=args.weights, nir_options=_options(args).nir.to_stage()).graph
+    return load_model(args.source, weights=args.weights, nir_options=_options(args).nir).graph
 
 
 def _quantized(args: argparse.Namespace):

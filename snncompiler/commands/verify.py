@@ -58,7 +58,7 @@ def float_runs(build: Build, model_path: str, weights: str | None, spikes: np.nd
     from snncompiler.frontends.model_files import load_model
     from snncompiler.nn.fixed_point import chip_equivalent
     from snncompiler.passes.quantize import quantize
-    loaded = load_model(model_path, weights=weights, nir_options=build.manifest.recipe.nir.to_stage())
+    loaded = load_model(model_path, weights=weights, nir_options=build.manifest.recipe.nir)
     if loaded.module is None:
         raise ConfigError(f"{model_path} has no torch module to run",
                           ["give the .py model definition (and --weights)"])

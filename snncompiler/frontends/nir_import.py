@@ -79,16 +79,19 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Annotated, Literal
 
 import networkx as nx
 import nir
 import numpy as np
+from pydantic import Field
 
 from snncompiler.ir import graph as ir
-from snncompiler.errors import ConfigError, ModelFormatError, UnsupportedLayerError
+from snncompiler.errors import ModelFormatError, UnsupportedLayerError
 from snncompiler.frontends.fold import fold_bare_pools
 from snncompiler.frontends.nir_neurons import (FLAVORS, ApproximationWarning, Context, Unsupported,
                                                as_float_array, collapse, neuron_node, step_seconds)
+from snncompiler.schema import StrictOptions
 from snncompiler.target import load_target
 
 #: One SNN step per millisecond of events (DESIGN section 5): the time step our exporter writes.
@@ -98,9 +101,8 @@ DISCRETIZATIONS = ("euler", "exp")
 DEFAULT_TARGET = "kapoho-bay"
 
 
-@dataclass(frozen=True)
-class NirOptions:
-    r"""Options of reading a NIR graph (module docstring).
+class NirOptions(StrictOptions):
+    r"""Options of reading a NIR graph (module docstring), embedded as they are in the recipe.
 
     ``dt_s``: seconds per step where the file has no ``metadata["dt"]`` (None: from the file or
     the flavor, else refused). ``flavor``: the exporter's conventions, one of
@@ -108,9 +110,9 @@ class NirOptions:
     (:math:`d = 1 - dt/\tau`) or ``"exp"`` (:math:`d = e^{-dt/\tau}`).
     """
 
-    dt_s: float | None = None
-    flavor: str = "spec"
-    discretization: str = "euler"
+    dt_s: Annotated[float, Field(gt=0, strict=False)] | None = None
+    flavor: Literal[tuple(FLAVORS)] = "spec"  # type: ignore[valid-type]
+    discretization: Literal[DISCRETIZATIONS] = "euler"  # type: ignore[valid-type]
 
 
 @dataclass(frozen=True)
@@ -322,7 +324,7 @@ def graph_from_nir(nir_graph: nir.NIRGraph, options: NirOptions | None = None, *
     UnsupportedLayerError
         Every node without an exact mapping, each with its name and the reason.
     ConfigError
-        No time step, disagreeing time steps, an unknown flavor or discretization.
+        No time step, or time steps that disagree.
 
     Warns
     -----
@@ -330,10 +332,6 @@ def graph_from_nir(nir_graph: nir.NIRGraph, options: NirOptions | None = None, *
         Decays moved onto the chip's grid, each with the error.
     """
     options = options or NirOptions()
-    if options.discretization not in DISCRETIZATIONS:
-        raise ConfigError(f"discretization {options.discretization!r} is not one of {', '.join(DISCRETIZATIONS)}")
-    if options.flavor not in FLAVORS:
-        raise ConfigError(f"NIR flavor {options.flavor!r} is not one of {', '.join(FLAVORS)}")
     ctx = Context(step_seconds(nir_graph.metadata, options.dt_s, options.flavor), options.discretization,
                   load_target(target).chip.registers, FLAVORS[options.flavor])
     converted: dict[str, _Converted] = {}
