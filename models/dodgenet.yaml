@@ -12,25 +12,25 @@ network:
   input_shape: [2, 128, 128]    # ON/OFF polarity channels, 128 x 128 pixels
   time: null                    # the run is the `time:` section below
   layers:                       # nn.Sequential children, by name; every layer spiking
-    - {name: "0", type: avg_pool2d, kernel_size: [4, 4], stride: [4, 4]}
+    - {name: pool1, type: avg_pool2d, kernel_size: [4, 4], stride: [4, 4]}
     - &lif                      # Table 3 neuron (Eq. 8), Eq. 19 surrogate
-      {name: "1", type: cuba_lif, current_decay: 0.75, voltage_decay: 0.96875, threshold: 0.8,
+      {name: pool1_lif, type: cuba_lif, current_decay: 0.75, voltage_decay: 0.96875, threshold: 0.8,
        bias_shape: null, refractory_steps: 1, tau_n: 1.0, tau_d: 1.25}
-    - {name: "2", type: conv2d, in_channels: 2, out_channels: 16, kernel_size: [3, 3],
+    - {name: conv1, type: conv2d, in_channels: 2, out_channels: 16, kernel_size: [3, 3],
        stride: [1, 1], padding: [1, 1]}
-    - {<<: *lif, name: "3"}
-    - {name: "4", type: avg_pool2d, kernel_size: [2, 2], stride: [2, 2]}
-    - {<<: *lif, name: "5"}
-    - {name: "6", type: conv2d, in_channels: 16, out_channels: 32, kernel_size: [3, 3],
+    - {<<: *lif, name: conv1_lif}
+    - {name: pool2, type: avg_pool2d, kernel_size: [2, 2], stride: [2, 2]}
+    - {<<: *lif, name: pool2_lif}
+    - {name: conv2, type: conv2d, in_channels: 16, out_channels: 32, kernel_size: [3, 3],
        stride: [1, 1], padding: [1, 1]}
-    - {<<: *lif, name: "7"}
-    - {name: "8", type: avg_pool2d, kernel_size: [2, 2], stride: [2, 2]}
-    - {<<: *lif, name: "9"}
-    - {name: "10", type: flatten}
-    - {name: "11", type: linear, in_features: 2048, out_features: 512}
-    - {<<: *lif, name: "12"}
-    - {name: "13", type: linear, in_features: 512, out_features: 2}   # left / right approach
-    - {<<: *lif, name: "14"}
+    - {<<: *lif, name: conv2_lif}
+    - {name: pool3, type: avg_pool2d, kernel_size: [2, 2], stride: [2, 2]}
+    - {<<: *lif, name: pool3_lif}
+    - {name: flatten, type: flatten}
+    - {name: fc1, type: linear, in_features: 2048, out_features: 512}
+    - {<<: *lif, name: fc1_lif}
+    - {name: fc2, type: linear, in_features: 512, out_features: 2}   # left / right approach
+    - {<<: *lif, name: fc2_lif}
 weights: dodgenet.pt            # trained at W = 100 ms (dodgenet_w30.pt: W = 30 ms)
 target: kapoho-bay
 output: ../build/dodgenet-kapoho-bay

@@ -29,8 +29,8 @@ def active_dodgenet(definition):
     torch.manual_seed(0)
     model = definition.build()
     with torch.no_grad():
-        model[11].weight.mul_(2.0)
-        model[13].weight.mul_(6.0)
+        model.fc1.weight.mul_(2.0)
+        model.fc2.weight.mul_(6.0)
     return model
 
 

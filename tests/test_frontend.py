@@ -67,7 +67,10 @@ def test_dodgenet_traces_to_the_chain_torch_runs():
     torch.manual_seed(0)
     model = dodgenet.build()
     graph = trace(model, dodgenet.INPUT_SHAPE)
-    assert list(graph.nodes) == ["input"] + [str(i) for i in range(15)]
+    synapses = ["pool1", "conv1", "pool2", "conv2", "pool3", "fc1", "fc2"]
+    assert list(graph.nodes) == ["input", "pool1", "pool1_lif", "conv1", "conv1_lif", "pool2",
+                                 "pool2_lif", "conv2", "conv2_lif", "pool3", "pool3_lif", "flatten",
+                                 "fc1", "fc1_lif", "fc2", "fc2_lif"]
     assert graph.edges == list(zip(list(graph.nodes)[:-1], list(graph.nodes)[1:]))
     expected_types = {snn.AvgPool2d: ir.AvgPool2d, snn.CubaLIF: ir.CubaLIF, snn.Conv2d: ir.Conv2d,
                       snn.Flatten: ir.Flatten, snn.Linear: ir.Linear}
@@ -79,11 +82,11 @@ def test_dodgenet_traces_to_the_chain_torch_runs():
     assert {n: inferred[n] for n in torch_shapes} == torch_shapes
     _assert_weights_match(graph, model)
     layers = graph.spiking_layers()
-    assert [(l.synapse_name, l.neuron_name) for l in layers] == [(str(i), str(i + 1)) for i in (0, 2, 4, 6, 8, 11, 13)]
+    assert [(l.synapse_name, l.neuron_name) for l in layers] == [(n, f"{n}_lif") for n in synapses]
     assert sum(l.n_neurons for l in layers) == 33282   # DESIGN section 5: ~33k neurons
-    conv = graph.nodes["2"]
+    conv = graph.nodes["conv1"]
     assert conv.stride == (1, 1) and conv.padding == (1, 1)
-    pool = graph.nodes["0"]
+    pool = graph.nodes["pool1"]
     assert pool.kernel == (4, 4) and pool.stride == (4, 4)
 
 
@@ -183,7 +186,7 @@ def test_functions_and_branches_are_reported():
 
 
 def test_wrong_input_shape_is_a_graph_error():
-    with pytest.raises(GraphError, match=r"\[T, B, 2, 64, 64\](.|\n)*11: RuntimeError"):
+    with pytest.raises(GraphError, match=r"\[T, B, 2, 64, 64\](.|\n)*fc1: RuntimeError"):
         trace(dodgenet.build(), (2, 64, 64))
 
 
@@ -309,3 +312,20 @@ def test_nir_files_go_to_the_nir_reader(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "snncompiler.frontends.nir_import", fake)
     loaded = load_model(path)
     assert loaded.graph is graph and loaded.input_shape == (3,) and loaded.module is None
+
+
+def test_index_keyed_weights_load_into_named_layers_with_a_note(tmp_path, capsys):
+    """A state_dict saved before DodgeNet's layers had names ("2.weight", ...) loads by position."""
+    torch.manual_seed(3)
+    trained = dodgenet.build()
+    by_position = {f"{i}.{key}": value for i, child in enumerate(trained.children())
+                   for key, value in child.state_dict().items()}
+    assert sorted(by_position) == ["11.weight", "13.weight", "2.weight", "6.weight"]
+    torch.save(by_position, tmp_path / "old.pt")
+    loaded = load_model(ROOT / "models" / "dodgenet.py", weights=tmp_path / "old.pt")
+    assert "keyed by layer position" in capsys.readouterr().err
+    for name in ("conv1", "conv2", "fc1", "fc2"):
+        assert torch.equal(loaded.module.get_submodule(name).weight, trained.get_submodule(name).weight)
+    torch.save({"2.weight": by_position["2.weight"]}, tmp_path / "partial.pt")
+    with pytest.raises(ModelFormatError, match="do not match the model definition"):
+        load_model(ROOT / "models" / "dodgenet.py", weights=tmp_path / "partial.pt")

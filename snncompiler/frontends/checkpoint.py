@@ -33,7 +33,7 @@ from torch import nn
 
 from snncompiler.architecture import ARCHITECTURE_VERSION, Architecture, TimeSpec
 from snncompiler.errors import GraphError, ModelFormatError
-from snncompiler.frontends.model_files import LoadedModel, check_keys, load_state_dict, sha256_file
+from snncompiler.frontends.model_files import LoadedModel, check_keys, keyed_for, load_state_dict, sha256_file
 from snncompiler.frontends.sequential import build_module, describe_module
 from snncompiler.frontends.torch_fx import trace
 from snncompiler.schema import validate_model
@@ -140,7 +140,7 @@ def save_checkpoint(path: str | Path, module: nn.Module, input_shape: tuple[int,
 
 
 def _loaded(architecture: Architecture, state: dict | None, source: str, digests: dict[str, str],
-            summary: str, where: str) -> LoadedModel:
+            summary: str, where: str, weights_file: str | None = None) -> LoadedModel:
     """Build the described network, load ``state`` (None: random weights seeded 0), trace.
 
     A description whose layers do not chain on its input shape is a :class:`GraphError`
@@ -150,6 +150,7 @@ def _loaded(architecture: Architecture, state: dict | None, source: str, digests
         torch.manual_seed(0)  # as for a definition without weights: the same network every time
         module = build_module(architecture)
     if state is not None:
+        state = keyed_for(module, state, weights_file or where)
         check_keys(state, module, summary)
         module.load_state_dict(state, strict=True)
     shape = tuple(architecture.input_shape)
@@ -179,4 +180,5 @@ def load_declared(architecture: Architecture, weights: Path | None, where: str) 
     state = load_state_dict(weights)
     return _loaded(architecture, state, f"network declared in {where} with the state_dict {weights}",
                    {str(weights): sha256_file(weights)},
-                   f"the weights in {weights} do not match the network declared in {where}", where)
+                   f"the weights in {weights} do not match the network declared in {where}", where,
+                   str(weights))

@@ -132,6 +132,30 @@ def _state_dict_of(path: Path, data) -> dict[str, torch.Tensor]:
     return data
 
 
+def keyed_for(module: nn.Module, state: dict[str, torch.Tensor], source: str) -> dict[str, torch.Tensor]:
+    """``state`` with the keys ``module`` expects: as given when they match; an index-keyed
+    state_dict (``"2.weight"``: an ``nn.Sequential`` saved before its children had names) of an
+    ``nn.Sequential`` with named children is mapped by position, child ``i``'s keys to the
+    ``i``-th child's name (``"2.weight"`` -> ``"conv1.weight"``), with a note on stderr.
+    Anything else is returned as it is, for :func:`check_keys` to report."""
+    expected = module.state_dict()
+    if set(state) == set(expected) or not isinstance(module, nn.Sequential):
+        return state
+    names = [name for name, _ in module.named_children()]
+
+    def renamed(key: str) -> str:
+        head, dot, rest = key.partition(".")
+        return f"{names[int(head)]}{dot}{rest}" if head.isdigit() and int(head) < len(names) else key
+
+    mapped = {renamed(key): value for key, value in state.items()}
+    if set(mapped) != set(expected):
+        return state
+    print(f"note: {source} is keyed by layer position (an unnamed nn.Sequential); loaded into the "
+          f"named layers by position ({', '.join(sorted({k.split('.')[0] for k in mapped}, key=names.index))})",
+          file=sys.stderr)
+    return mapped
+
+
 def check_keys(state: dict[str, torch.Tensor], module: nn.Module, summary: str) -> None:
     """Strict matching: raise ``ModelFormatError(summary)`` listing every missing, unexpected
     and mis-shaped key."""
@@ -193,7 +217,7 @@ def _load_definition(path: Path, weights: Path | None, input_shape) -> LoadedMod
     if weights is None:
         source = f"model definition {path} with random weights seeded 0 (no {beside.name} beside it)"
     else:
-        state = load_state_dict(weights)
+        state = keyed_for(module, load_state_dict(weights), str(weights))
         check_keys(state, module, f"the weights in {weights} do not match the model definition")
         module.load_state_dict(state, strict=True)
         digests[str(weights)] = sha256_file(weights)
