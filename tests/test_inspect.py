@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import base64
-import io
 import json
 import re
 from pathlib import Path
 
-import matplotlib.image
 import numpy as np
 import pytest
 
@@ -18,7 +15,7 @@ from snncompiler.artifact.placement_doc import placement_doc
 from snncompiler.cli import main
 from snncompiler.passes.partition import partition
 from snncompiler.recipe import resolve_recipe
-from snncompiler.report.html import core_cells, render_html
+from snncompiler.report.html import OVER, UNUSED, VIRIDIS, core_cells, render_html, viridis
 from snncompiler.report.utilization import core_utilization_grid
 from snncompiler.target import load_target
 
@@ -77,17 +74,22 @@ def test_inspect_of_a_missing_folder_exits_2(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-def _embedded_png(page: str) -> np.ndarray:
-    [data] = re.findall(r"src='data:image/png;base64,([A-Za-z0-9+/=]+)'", page)
-    return matplotlib.image.imread(io.BytesIO(base64.b64decode(data)), format="png")
-
-
-def test_report_html_is_self_contained_and_its_heat_map_decodes(build):
+def test_report_html_is_self_contained_and_its_heat_map_has_every_core(build, target):
     page = (build / "report.html").read_text()
     assert "http" not in page and "<script" not in page  # opens with no network
-    image = _embedded_png(page)
-    assert image.ndim == 3 and image.shape[0] > 200 and image.shape[1] > 200
-    assert np.unique(image.reshape(-1, image.shape[2]), axis=0).shape[0] > 10
+    [svg] = re.findall(r"<svg .*?</svg>", page, flags=re.S)
+    fills = re.findall(r"<rect class='core' [^>]*fill='(#[0-9a-f]{6})'", svg)
+    assert len(fills) == target.n_chips * target.chip.cores_per_chip   # every core of both chips
+    used = [f for f in fills if f != UNUSED]
+    assert 0 < len(used) < len(fills)                         # the tiny build uses a few cores
+
+
+def test_viridis_ends_and_extremes():
+    assert viridis(0.0) == VIRIDIS[0] and viridis(1.0) == VIRIDIS[-1]
+    assert viridis(0.5) == VIRIDIS[4]                         # an anchor, exactly
+    assert viridis(float("nan")) == UNUSED and viridis(1.01) == OVER
+    # halfway between the first two anchors #440154 and #472d7b, channel by channel
+    assert viridis(1 / 16) == "#461768"
 
 
 def test_core_cells_tile_the_chip_picture_once_each(target):
@@ -142,4 +144,4 @@ def test_failure_report_when_partitioning_itself_failed(tmp_path, target):
     doc = placement_doc(None, target, error="layer fc does not fit one core")
     page = render_html(doc, target)
     assert "layer fc does not fit one core" in page
-    assert _embedded_png(page).ndim == 3
+    assert page.count("<svg ") == 1 and "fill='#d9d9d9'" in page   # drawn, every core unused

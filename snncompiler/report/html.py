@@ -1,28 +1,23 @@
 """The placement report as one self-contained HTML file (no network, no scripts).
 
-It holds a per-chip heat map of core utilization (drawn with matplotlib's Agg canvas and
-embedded as a base64 PNG), the per-chip and per-layer tables and, folded, the per-core table.
-A core's colour is its binding fraction :math:`\\max_r used(r) / limit(r)`; grey cores are
-unused, red ones over a limit (only in a failure report).
+It holds a per-chip heat map of core utilization (inline SVG: one square per core, no
+plotting library to import), the per-chip and per-layer tables and, folded, the per-core
+table. A core's colour is its binding fraction :math:`\\max_r used(r) / limit(r)` on the
+viridis scale (:func:`viridis`); grey cores are unused, red ones over a limit (only in a
+failure report).
 
 Cores are drawn on the chip's tile mesh (``tile_grid`` east-west x north-south, from the
 target): tile ``t = core // cores_per_tile`` sits at column ``t mod tile_grid[0]`` and row
-``t div tile_grid[0]``, its cores in a small block inside it. Output is deterministic: PNG
-metadata holds no software version or date.
+``t div tile_grid[0]``, its cores in a small block inside it. Output is deterministic text.
 """
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 import math
 from typing import Any
 
 import numpy as np
-from matplotlib import colormaps
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from snncompiler.artifact.format import PlacementDoc
 from snncompiler.report.utilization import core_utilization_grid, utilization_report
@@ -53,34 +48,76 @@ def chips_to_draw(grid: np.ndarray) -> list[int]:
     return sorted(order[:MAX_CHIPS_DRAWN])
 
 
-def heatmap_png(grid: np.ndarray, chip: Chip) -> bytes:
-    """One panel per drawn chip of ``grid`` (``[chips, cores_per_chip]``), as PNG bytes."""
+#: viridis (matplotlib's default colour map) at 0, 1/8, ..., 1; :func:`viridis` interpolates.
+VIRIDIS = ("#440154", "#472d7b", "#3b528b", "#2c728e", "#21918c", "#28ae80", "#5ec962",
+           "#addc30", "#fde725")
+UNUSED, OVER = "#d9d9d9", "#d62728"
+_CELL = 18  # pixels per core square
+
+
+def viridis(fraction: float) -> str:
+    """The colour of a utilization fraction: viridis on 0..1 (linear between the anchors of
+    :data:`VIRIDIS`), :data:`UNUSED` for NaN (no core), :data:`OVER` above 1."""
+    if math.isnan(fraction):
+        return UNUSED
+    if fraction > 1.0:
+        return OVER
+    x = max(fraction, 0.0) * (len(VIRIDIS) - 1)
+    i = min(int(x), len(VIRIDIS) - 2)
+    lo, hi = (np.array([int(c[k:k + 2], 16) for k in (1, 3, 5)], float) for c in VIRIDIS[i:i + 2])
+    rgb = np.rint(lo + (x - i) * (hi - lo)).astype(int)
+    return "#" + "".join(f"{v:02x}" for v in rgb)
+
+
+def _chip_panel(values: np.ndarray, chip: Chip, chip_id: int, x0: int, y0: int) -> list[str]:
+    """One chip's core squares (tooltips give the fraction), core ids and tile borders."""
+    rows, cols, (height, width) = core_cells(chip)
+    parts = [f"<text x='{x0 + width * _CELL / 2:.0f}' y='{y0 + 14}' text-anchor='middle' "
+             f"font-size='12'>chip {chip_id}</text>"]
+    y0 += 20
+    for core_id, (r, c) in enumerate(zip(rows.tolist(), cols.tolist())):
+        x, y, value = x0 + c * _CELL, y0 + r * _CELL, float(values[core_id])
+        parts.append(f"<rect class='core' x='{x}' y='{y}' width='{_CELL - 1}' height='{_CELL - 1}' "
+                     f"fill='{viridis(value)}'><title>core {core_id}: "
+                     f"{'unused' if math.isnan(value) else f'{value:.0%}'}</title></rect>")
+        if not math.isnan(value):
+            ink = "white" if value < 0.6 else "black"
+            parts.append(f"<text x='{x + _CELL / 2 - 0.5:.1f}' y='{y + _CELL / 2 + 2.5:.1f}' "
+                         f"text-anchor='middle' font-size='7' fill='{ink}'>{core_id}</text>")
+    side_x = width // chip.tile_grid[0]
+    parts += [f"<line x1='{x0 + k * side_x * _CELL - 1}' y1='{y0}' x2='{x0 + k * side_x * _CELL - 1}' "
+              f"y2='{y0 + height * _CELL}' stroke='white' stroke-width='2'/>"
+              for k in range(1, chip.tile_grid[0])]
+    side_y = height // chip.tile_grid[1]
+    parts += [f"<line x1='{x0}' y1='{y0 + k * side_y * _CELL - 1}' x2='{x0 + width * _CELL}' "
+              f"y2='{y0 + k * side_y * _CELL - 1}' stroke='white' stroke-width='2'/>"
+              for k in range(1, chip.tile_grid[1])]
+    return parts
+
+
+def heatmap_svg(grid: np.ndarray, chip: Chip) -> str:
+    """One panel per drawn chip of ``grid`` (``[chips, cores_per_chip]``) and a colour scale,
+    as an inline SVG element."""
     chips = chips_to_draw(grid) or [0]
-    rows, cols, shape = core_cells(chip)
-    n_cols = min(len(chips), 4)
-    n_rows = math.ceil(len(chips) / n_cols)
-    figure = Figure(figsize=(2.6 * n_cols + 1.2, 4.2 * n_rows), dpi=100)
-    cmap = colormaps["viridis"].with_extremes(bad="#d9d9d9", over="#d62728")
-    image = None
-    for panel, chip_id in enumerate(chips):
-        axes = figure.add_subplot(n_rows, n_cols, panel + 1)
-        picture = np.full(shape, np.nan)
-        picture[rows, cols] = grid[chip_id]
-        image = axes.imshow(picture, cmap=cmap, vmin=0.0, vmax=1.0, interpolation="nearest")
-        for core_id in np.flatnonzero(~np.isnan(grid[chip_id])):
-            axes.text(cols[core_id], rows[core_id], str(core_id), ha="center", va="center",
-                      fontsize=5, color="white" if grid[chip_id, core_id] < 0.6 else "black")
-        side_y, side_x = shape[0] // chip.tile_grid[1], shape[1] // chip.tile_grid[0]
-        axes.set_xticks(np.arange(0, shape[1] + 1, side_x) - 0.5, minor=True)
-        axes.set_yticks(np.arange(0, shape[0] + 1, side_y) - 0.5, minor=True)
-        axes.grid(which="minor", color="white", linewidth=1.5)
-        axes.tick_params(which="both", length=0, labelbottom=False, labelleft=False)
-        axes.set_title(f"chip {chip_id}", fontsize=9)
-    colorbar = figure.colorbar(image, ax=figure.axes, extend="max", shrink=0.8)
-    colorbar.set_label("core utilization (max over resources of used / limit)", fontsize=8)
-    buffer = io.BytesIO()
-    FigureCanvasAgg(figure).print_png(buffer, metadata={"Software": None})
-    return buffer.getvalue()
+    _, _, (height, width) = core_cells(chip)
+    panel_w, panel_h, per_row = width * _CELL + 16, height * _CELL + 30, 4
+    parts = []
+    for k, chip_id in enumerate(chips):
+        values = grid[chip_id] if chip_id < grid.shape[0] else np.full(chip.cores_per_chip, np.nan)
+        parts += _chip_panel(values, chip, chip_id, (k % per_row) * panel_w, (k // per_row) * panel_h)
+    scale_y = math.ceil(len(chips) / per_row) * panel_h
+    stops = "".join(f"<stop offset='{k / (len(VIRIDIS) - 1):.3f}' stop-color='{c}'/>"
+                    for k, c in enumerate(VIRIDIS))
+    parts += [f"<defs><linearGradient id='viridis'>{stops}</linearGradient></defs>",
+              f"<rect x='0' y='{scale_y}' width='200' height='10' fill='url(#viridis)'/>",
+              f"<rect x='204' y='{scale_y}' width='14' height='10' fill='{OVER}'/>",
+              f"<text x='0' y='{scale_y + 22}' font-size='10'>0</text>",
+              f"<text x='200' y='{scale_y + 22}' font-size='10' text-anchor='end'>1</text>",
+              f"<text x='224' y='{scale_y + 9}' font-size='10'>over a limit; core utilization = "
+              f"max over resources of used / limit; grey: unused</text>"]
+    return (f"<svg role='img' aria-label='core utilization "
+            f"heat map' width='{max(min(len(chips), per_row) * panel_w, 560)}' height='{scale_y + 28}' "
+            f"font-family='sans-serif'>" + "".join(parts) + "</svg>")
 
 
 def _cells(cells: list[Any], tag: str = "td") -> str:
@@ -102,7 +139,7 @@ def _use(use: dict[str, int] | None) -> str:
 _STYLE = """body{font-family:sans-serif;margin:2em;color:#222}table{border-collapse:collapse;
 margin:1em 0;font-size:0.85em}td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}
 th{background:#f0f0f0}.error{background:#fde8e8;border:1px solid #d62728;padding:1em;
-white-space:pre-wrap}img{max-width:100%}"""
+white-space:pre-wrap}svg{max-width:100%;height:auto}"""
 
 
 def render_html(placement: PlacementDoc, target: Target) -> str:
@@ -110,7 +147,6 @@ def render_html(placement: PlacementDoc, target: Target) -> str:
     report = utilization_report(placement)
     resources = report["resources"]
     grid = core_utilization_grid(placement)
-    png = base64.b64encode(heatmap_png(grid, target.chip)).decode("ascii")
     drawn = chips_to_draw(grid)
     in_use = int(np.sum(np.any(~np.isnan(grid), axis=1)))
     not_drawn = int(np.sum(np.any(~np.isnan(np.delete(grid, drawn, axis=0)), axis=1)))
@@ -122,8 +158,7 @@ def render_html(placement: PlacementDoc, target: Target) -> str:
     parts.append(f"<p>{placement.cores_used} cores used on {in_use} of {target.n_chips} chips "
                  f"({target.chip.cores_per_chip} cores each); lower bound {placement.lower_bound_cores}"
                  f" cores, set by {html.escape(placement.lower_bound_resource)}.</p>")
-    parts.append(f"<h2>Core utilization per chip</h2><img alt='core utilization heat map' "
-                 f"src='data:image/png;base64,{png}'>")
+    parts.append(f"<h2>Core utilization per chip</h2>{heatmap_svg(grid, target.chip)}")
     if not_drawn:
         parts.append(f"<p>{not_drawn} more chips with cores in use are not drawn.</p>")
     parts.append("<h2>Chips</h2>" + _html_table(
