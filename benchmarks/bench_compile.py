@@ -54,24 +54,31 @@ def dodgenet() -> tuple[QuantizedGraph, str]:
         return dodgenet_qgraph(), f"random even weights ({type(exc).__name__}: {exc})"
 
 
-def bench(name: str, qgraph: QuantizedGraph, target: Target) -> None:
+def compile_timed(qgraph: QuantizedGraph, target: Target):
+    """``(partitioning, placement, seconds per stage)``: partition, place, tables, timed."""
     start = time.perf_counter()
     parts = partition(qgraph, target)
     t_part = time.perf_counter()
     placement = place(parts, target)
     t_place = time.perf_counter()
     build_tables(qgraph, placement, target)
+    return parts, placement, {"partition": t_part - start, "place": t_place - t_part,
+                              "tables": time.perf_counter() - t_place}
+
+
+def bench(name: str, qgraph: QuantizedGraph, target: Target) -> None:
+    parts, placement, seconds = compile_timed(qgraph, target)
     t_tables = time.perf_counter()
     for layer in qgraph.layers:
         connections(layer)
     t_list = time.perf_counter() - t_tables
-    compile_s = t_tables - start
+    compile_s = sum(seconds.values())
     naive = sum(-(-layer.n_neurons // target.chip.core.compartments) for layer in qgraph.layers)
     bound = parts.lower_bound
     n_neurons = sum(layer.n_neurons for layer in qgraph.layers)
     print(f"{name} on {target.name}: {n_neurons:,} neurons")
-    print(f"  compile {compile_s:.2f} s (partition {t_part - start:.2f}, place {t_place - t_part:.2f}, "
-          f"tables {t_tables - t_place:.2f}); listing the synapses once: {t_list:.2f} s "
+    print(f"  compile {compile_s:.2f} s (partition {seconds['partition']:.2f}, place "
+          f"{seconds['place']:.2f}, tables {seconds['tables']:.2f}); listing the synapses once: {t_list:.2f} s "
           f"(ratio {compile_s / t_list:.2f}x)")
     print(f"  cores {parts.n_cores} vs lower bound {bound.cores} ({bound.binding}): "
           f"{parts.n_cores / bound.cores:.3f}x; naive one-layer-per-block {naive}: "

@@ -120,6 +120,14 @@ class AxonLayout:
     def tile_axons(self) -> np.ndarray:
         return np.bincount(self.axon_tile, minlength=self.n_tiles).astype(np.int64)
 
+    def axons_of(self, tile: int) -> np.ndarray:
+        """Ids of a tile's axons (``axon_tile`` is sorted: a binary search, not a scan)."""
+        return np.arange(*np.searchsorted(self.axon_tile, [tile, tile + 1]), dtype=np.int64)
+
+    def lists_of(self, tile: int) -> np.ndarray:
+        """Ids of a tile's lists (``list_tile`` is sorted)."""
+        return np.arange(*np.searchsorted(self.list_tile, [tile, tile + 1]), dtype=np.int64)
+
     def tile_words(self) -> np.ndarray:
         return np.bincount(self.list_tile, self.list_words, self.n_tiles).astype(np.int64)
 

@@ -40,6 +40,18 @@ def grid_shape(layer: QuantizedLayer) -> tuple[int, int, int]:
     return tuple(layer.out_shape)  # type: ignore[return-value]
 
 
+def _count_groups(combined: np.ndarray, span: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`lex_groups` of one key below ``span`` by counting, :math:`O(n + span)`: a
+    key's group id is the number of smaller keys present."""
+    present = np.zeros(span, dtype=bool)
+    present[combined] = True
+    rank = np.cumsum(present, dtype=np.int64) - 1
+    ids = rank[combined]
+    first = np.full(int(rank[-1]) + 1, combined.size, dtype=np.int64)
+    np.minimum.at(first, ids, np.arange(combined.size, dtype=np.int64))
+    return ids, first
+
+
 def lex_groups(*keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Group ids of rows of equal non-negative keys (ids in lexicographic order) and the
     first index of each group."""
@@ -50,6 +62,9 @@ def lex_groups(*keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         combined = np.zeros(keys[0].size, dtype=np.int64)
         for k, span in zip(keys, spans):
             combined = combined * span + k
+        span = int(np.prod([float(x) for x in spans]))
+        if span <= 4 * combined.size + (1 << 20):
+            return _count_groups(combined, span)
         order = np.argsort(combined, kind="stable")
         ks = combined[order]
         diff = np.concatenate(([True], ks[1:] != ks[:-1]))
@@ -63,6 +78,18 @@ def lex_groups(*keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ids = np.empty(order.size, dtype=np.int64)
     ids[order] = np.cumsum(diff) - 1
     return ids, order[diff]
+
+
+def unique_pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(stack([a, b], 1), axis=0, return_inverse=True)`` of integer columns, by
+    one combined 1-d key (much faster than sorting rows)."""
+    a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
+    if a.size == 0:
+        return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
+    a_lo, b_lo = int(a.min()), int(b.min())
+    span = int(b.max()) - b_lo + 1
+    keys, inverse = np.unique((a - a_lo) * span + (b - b_lo), return_inverse=True)
+    return np.stack([keys // span + a_lo, keys % span + b_lo], axis=1), inverse.ravel()
 
 
 def build_layout(entry_pre: np.ndarray, entry_tile: np.ndarray, entry_pattern: np.ndarray,

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from snncompiler.ir.partitioning import ADDITIVE
+from snncompiler.passes.layout import unique_pairs
 
 if TYPE_CHECKING:
     from snncompiler.ir.partitioning import LayerPartition, Piece
@@ -109,6 +110,7 @@ def piece_traffic(pieces: list[Piece] | tuple[Piece, ...],
                        else np.asarray(activity[lp.source], np.int64)[lp.layout.entry_pre])
     if not rows:
         return np.zeros((0, 3), dtype=np.int64)
-    pairs, inverse = np.unique(np.concatenate(rows), axis=0, return_inverse=True)
-    weight = np.bincount(inverse.ravel(), np.concatenate(weights), pairs.shape[0])
+    rows = np.concatenate(rows)
+    pairs, inverse = unique_pairs(rows[:, 0], rows[:, 1])
+    weight = np.bincount(inverse, np.concatenate(weights), pairs.shape[0])
     return np.concatenate([pairs, weight.astype(np.int64)[:, None]], axis=1).astype(np.int64)

@@ -30,6 +30,7 @@ import pymetis
 from snncompiler.errors import PlacementError
 from snncompiler.ir.partitioning import ADDITIVE, Partitioning
 from snncompiler.ir.placement import Placement
+from snncompiler.passes.layout import unique_pairs
 from snncompiler.passes.pack import piece_traffic
 from snncompiler.target import Target, list_target_names, load_target
 
@@ -45,7 +46,7 @@ def traffic_graph(partitioning: Partitioning, activity: dict[str, np.ndarray] | 
     if pieces.size == 0:
         return np.zeros((0, 3), dtype=np.int64)
     piece_core = partitioning.piece_core()
-    pairs, inverse = np.unique(piece_core[pieces[:, :2]], axis=0, return_inverse=True)
+    pairs, inverse = unique_pairs(piece_core[pieces[:, 0]], piece_core[pieces[:, 1]])
     routes = np.bincount(inverse.ravel(), pieces[:, 2], pairs.shape[0]).astype(np.int64)
     return np.concatenate([pairs, routes[:, None]], axis=1)
 
@@ -154,8 +155,7 @@ def _undirected(traffic: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np
     b = np.concatenate([traffic[:, 1], traffic[:, 0]])
     w = np.concatenate([traffic[:, 2], traffic[:, 2]])
     keep = a != b
-    pairs, inverse = np.unique(np.stack([a[keep], b[keep]], axis=1).reshape(-1, 2), axis=0,
-                               return_inverse=True)
+    pairs, inverse = unique_pairs(a[keep], b[keep])
     weight = np.bincount(inverse.ravel(), w[keep], pairs.shape[0]).astype(np.int64)
     ptr = np.concatenate(([0], np.cumsum(np.bincount(pairs[:, 0], minlength=n))))
     return ptr, pairs[:, 1], weight

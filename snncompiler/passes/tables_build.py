@@ -49,8 +49,8 @@ def _slots(placement: Placement) -> _PieceSlots:
             layout = parts.layers[piece.layer_index].layout
             out["core"][p], out["compartment"][p], out["axon"][p], out["list"][p] = c.index, comp, axon, lst
             comp += piece.n_compartments
-            axon += int(np.count_nonzero(layout.axon_tile == piece.tile))
-            lst += int(np.count_nonzero(layout.list_tile == piece.tile))
+            axon += layout.axons_of(piece.tile).size
+            lst += layout.lists_of(piece.tile).size
     return _PieceSlots(**out)
 
 
@@ -58,7 +58,7 @@ def _piece_lists(layer: QuantizedLayer, lp: LayerPartition, tile: int, shift0: i
                  fmt: SynapseFormat) -> tuple[np.ndarray, ...]:
     """``(lengths, offset, weight, storage, words)`` of a piece's list copies, in list order."""
     layout = lp.layout
-    mine = np.flatnonzero(layout.list_tile == tile)
+    mine = layout.lists_of(tile)
     ids = layout.list_pattern[mine]
     if layer.kind == "dense":
         ptr, offset, weight, storage = dense_synapses(layer, lp.tiling, layout.patterns, ids)
@@ -132,7 +132,7 @@ def _synapses_and_axons(qgraph, placement, members, slots, fmt) -> tuple[Synapse
         lp = parts.layers[piece.layer_index]
         lists.append(_piece_lists(qgraph.layers[piece.layer_index], lp, piece.tile,
                                   int(slots.compartment[p]), fmt))
-        mine = np.flatnonzero(lp.layout.axon_tile == piece.tile)
+        mine = lp.layout.axons_of(piece.tile)
         first_list = np.searchsorted(lp.layout.list_tile, piece.tile)
         axon_list.append(lp.layout.axon_list[mine] - first_list + slots.list[p])
         axon_base.append(lp.layout.axon_base[mine])
