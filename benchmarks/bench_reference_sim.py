@@ -80,6 +80,15 @@ def rate(fn, inputs) -> tuple[float, list]:
     return len(inputs) / (time.perf_counter() - start), results
 
 
+def cpu_rate(fn, inputs) -> float:
+    """Inferences per second of this process's CPU time: what the rate would be with a core
+    to itself (on a machine shared with others, wall-clock rates measure the others too)."""
+    start = time.process_time()
+    for x in inputs:
+        fn(x)
+    return len(inputs) / (time.process_time() - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=20, help="inferences to time")
@@ -118,6 +127,8 @@ def main() -> None:
     print(f"reference simulator, events via event map: {ev_rate:8.1f} inf/s ({1e3 / ev_rate:.2f} ms per inference)")
     print(f"reference simulator, dense raster:         {ref_rate:8.1f} inf/s ({1e3 / ref_rate:.2f} ms per inference)")
     print(f"quantized-graph (batch 1): {q_rate:8.1f} inf/s; batched x{args.runs}: {q_batch_rate:.1f} inf/s")
+    print(f"reference simulator, events, per CPU second: {cpu_rate(lambda a: simulate_addresses(program, steps, [a]), addresses):8.1f} inf/s "
+          f"(machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     loaded_rate = rate_beside_busy_process(lambda a: simulate_addresses(program, steps, [a]), addresses)
     print(f"reference simulator, events, beside a CPU-bound process: {loaded_rate:8.1f} inf/s "
           f"(loaded / quiet = {loaded_rate / ev_rate:.2f}; paper's Kapoho Bay "
