@@ -26,7 +26,7 @@ SIDES = {"1e5": 152, "1e6": 480, "1e7": 1528}
 
 def compile_one(side: int) -> dict:
     from bench_compile import compile_timed
-    from snncompiler.synthetic import ConvSpec, PoolSpec, build_qgraph
+    from synthetic_nets import ConvSpec, PoolSpec, build_qgraph  # tests/, put on the path by bench_compile
     from snncompiler.target import load_target
 
     target = load_target("pohoiki-springs")
