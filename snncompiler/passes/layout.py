@@ -63,7 +63,7 @@ def lex_groups(*keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         for k, span in zip(keys, spans):
             combined = combined * span + k
         span = int(np.prod([float(x) for x in spans]))
-        if span <= 4 * combined.size + (1 << 20):
+        if span <= 4 * combined.size:
             return _count_groups(combined, span)
         order = np.argsort(combined, kind="stable")
         ks = combined[order]
