@@ -70,20 +70,22 @@ def viridis(fraction: float) -> str:
 
 
 def _chip_panel(values: np.ndarray, chip: Chip, chip_id: int, x0: int, y0: int) -> list[str]:
-    """One chip's core squares (tooltips give the fraction), core ids and tile borders."""
+    """One chip's core squares, the ids of the cores in use and the tile borders (exact
+    fractions are in the per-core table)."""
     rows, cols, (height, width) = core_cells(chip)
     parts = [f"<text x='{x0 + width * _CELL / 2:.0f}' y='{y0 + 14}' text-anchor='middle' "
              f"font-size='12'>chip {chip_id}</text>"]
     y0 += 20
+    labels = []
     for core_id, (r, c) in enumerate(zip(rows.tolist(), cols.tolist())):
         x, y, value = x0 + c * _CELL, y0 + r * _CELL, float(values[core_id])
         parts.append(f"<rect class='core' x='{x}' y='{y}' width='{_CELL - 1}' height='{_CELL - 1}' "
-                     f"fill='{viridis(value)}'><title>core {core_id}: "
-                     f"{'unused' if math.isnan(value) else f'{value:.0%}'}</title></rect>")
+                     f"fill='{viridis(value)}'/>")
         if not math.isnan(value):
             ink = "white" if value < 0.6 else "black"
-            parts.append(f"<text x='{x + _CELL / 2 - 0.5:.1f}' y='{y + _CELL / 2 + 2.5:.1f}' "
-                         f"text-anchor='middle' font-size='7' fill='{ink}'>{core_id}</text>")
+            labels.append(f"<text x='{x + _CELL / 2 - 0.5:.1f}' y='{y + _CELL / 2 + 2.5:.1f}' "
+                          f"fill='{ink}'>{core_id}</text>")
+    parts.append("<g text-anchor='middle' font-size='7'>" + "".join(labels) + "</g>")
     side_x = width // chip.tile_grid[0]
     parts += [f"<line x1='{x0 + k * side_x * _CELL - 1}' y1='{y0}' x2='{x0 + k * side_x * _CELL - 1}' "
               f"y2='{y0 + height * _CELL}' stroke='white' stroke-width='2'/>"
