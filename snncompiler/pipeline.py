@@ -87,8 +87,11 @@ def load_network(recipe: Recipe) -> LoadedModel:
 
 
 def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
-                   progress: Callable[[str], None] = lambda message: None) -> CompileOutcome:
-    """Run the stages of :data:`STAGES` on ``recipe`` up to and including ``until``.
+                   progress: Callable[[str], None] = lambda message: None,
+                   loaded: LoadedModel | None = None) -> CompileOutcome:
+    """Run the stages of :data:`STAGES` on ``recipe`` up to and including ``until``; the
+    network is ``loaded`` when given (an in-memory module, :func:`snncompiler.api.compile`),
+    else the recipe's.
 
     The outcome's (and the manifest's) recipe has ``time.steps`` resolved: when the recipe
     leaves it open, the window the model records (a self-describing checkpoint), else 30.
@@ -98,7 +101,8 @@ def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
                                                        "or stop earlier with --until"])
     seconds: dict[str, float] = {}
     target = load_target(recipe.target)
-    loaded = _timed("load", progress, seconds, load_network, recipe)
+    if loaded is None:
+        loaded = _timed("load", progress, seconds, load_network, recipe)
     window = None if loaded.architecture is None else loaded.architecture.time
     recipe = recipe.model_copy(update={"time": recipe.time.with_model_window(window)})
     quantized = _timed("quantize", progress, seconds, quantize, loaded.graph, target,

@@ -20,9 +20,8 @@ import numpy as np
 from snncompiler.artifact import Build, load
 from snncompiler.commands import add_format_option, print_json
 from snncompiler.errors import ConfigError
-from snncompiler.sim.compare import agreement, first_divergence
-from snncompiler.sim.inputs import read_input, run_input
-from snncompiler.sim.quantized import simulate_quantized, with_drain
+from snncompiler.sim.compare import agreement
+from snncompiler.sim.inputs import check_tables_run, random_inputs, read_input
 from snncompiler.sim.reference import load_program
 
 EXIT_OK, EXIT_MISMATCH = 0, 1
@@ -39,16 +38,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--rate", type=float, default=0.05, help="random input spike probability")
     add_format_option(parser)
     parser.set_defaults(func=run)
-
-
-def random_inputs(build: Build, seed: int, samples: int, rate: float) -> np.ndarray:
-    """Seeded sparse 0/1 input ``[T + drain, samples, *input_shape]``."""
-    if samples < 1 or not 0.0 < rate <= 1.0:
-        raise ConfigError(f"--samples must be >= 1 and --rate in (0, 1], got {samples} and {rate}")
-    time = build.manifest.recipe.time
-    rng = np.random.default_rng(seed)
-    spikes = (rng.random((time.steps, samples, *build.tables.input_shape)) < rate).astype(np.int64)
-    return with_drain(spikes, time.drain_steps_for(len(build.tables.layers)))
 
 
 def float_runs(build: Build, model_path: str, weights: str | None, spikes: np.ndarray,
@@ -80,13 +69,10 @@ def run(args: argparse.Namespace) -> int:
     if args.input:
         spikes, from_events = read_input(args.input, build)
     else:
-        spikes, from_events = random_inputs(build, args.seed, args.samples, args.rate), False
-    reference = run_input(program, spikes, from_events)
-    quantized = simulate_quantized(build.qgraph, build.target, spikes)
-    divergence = first_divergence(quantized.spikes, reference.spikes, program)
-    report = {"build": str(build.path), "steps": int(spikes.shape[0]), "samples": int(spikes.shape[1]),
-              "reference_vs_quantized": agreement(reference.spikes, quantized.spikes),
-              "divergence": None if divergence is None else divergence.as_dict()}
+        spikes = random_inputs(build.tables, build.manifest.recipe.time, args.seed, args.samples, args.rate)
+        from_events = False
+    reference, checked, divergence = check_tables_run(program, build.qgraph, spikes, from_events)
+    report = {"build": str(build.path), **checked}
     if args.model:
         for name, out in float_runs(build, args.model, args.weights, spikes, reference.output_name).items():
             report[f"reference_vs_{name}"] = agreement(reference.spikes, out)

@@ -16,9 +16,15 @@ from pathlib import Path
 import numpy as np
 
 from snncompiler.artifact import Build
-from snncompiler.errors import SimulationInputError
+from snncompiler.errors import ConfigError, SimulationInputError
+from snncompiler.events.readers import read_events
+from snncompiler.events.types import EventStream
 from snncompiler.ir.event_map import input_address
-from snncompiler.sim.quantized import with_drain
+from snncompiler.ir.tables import Tables
+from snncompiler.recipe import TimeOptions
+from snncompiler.ir.qgraph import QuantizedGraph
+from snncompiler.sim.compare import Divergence, agreement, first_divergence
+from snncompiler.sim.quantized import simulate_quantized, with_drain
 from snncompiler.sim.reference import ReferenceProgram, ReferenceRun, simulate_addresses, simulate_tables
 
 RASTER_SUFFIXES = (".npy", ".npz")
@@ -43,16 +49,17 @@ def _read_raster(path: Path) -> np.ndarray | None:
                                    ["store one array, or name the raster 'spikes'"])
 
 
-def _events_as_raster(path: Path, build: Build, window_ms: float | None, kep: bool) -> np.ndarray:
-    """Events of ``path`` resized and binned at the build's step: ``[T, B, 2, H, W]``, one
-    sample for the whole recording or one per window."""
-    from snncompiler.events import bin_events, cut_windows, extract_key_events, read_events, resize_events
-    shape = build.tables.input_shape
+def events_as_raster(stream: EventStream, input_shape: tuple[int, ...], step_us: int,
+                     window_ms: float | None = None, kep: bool = False) -> np.ndarray:
+    """Events resized to a ``(2, H, W)`` input and binned at ``step_us``: ``[T, B, 2, H, W]``,
+    one sample for the whole stream or one per window of ``window_ms``."""
+    from snncompiler.events import bin_events, cut_windows, extract_key_events, resize_events
+    shape = tuple(input_shape)
     if len(shape) != 3 or shape[0] != 2:
         raise SimulationInputError(f"the build's input {tuple(shape)} is not (2, H, W): it "
                                    "takes no events", ["give a spike raster (.npy/.npz)"])
-    stream = resize_events(read_events(path), (shape[2], shape[1]))
-    step_us = build.manifest.recipe.time.step_us
+    path = stream.source or "the events"
+    stream = resize_events(stream, (shape[2], shape[1]))
     t = stream.events["t"]
     if window_ms is None:
         n_steps = max(1, -(-(int(t[-1]) + 1 - int(t[0])) // step_us)) if len(t) else 1
@@ -77,17 +84,38 @@ def read_input(path: str | Path, build: Build, window_ms: float | None = None,
     if not path.is_file():
         raise SimulationInputError(f"input file {path} does not exist")
     raster = _read_raster(path) if path.suffix in RASTER_SUFFIXES else None
-    from_events = raster is None
+    data = read_events(path) if raster is None else raster
+    return input_spikes(data, build.tables, build.manifest.recipe.time, window_ms, kep, str(path))
+
+
+def input_spikes(data: np.ndarray | EventStream, tables: Tables, time: TimeOptions,
+                 window_ms: float | None = None, kep: bool = False,
+                 what: str = "the input") -> tuple[np.ndarray, bool]:
+    """``(spikes [T + drain, B, ...] int64, from_events)`` of a raster or an event stream for
+    tables run with ``time`` (its step and drain steps; module docstring)."""
+    from_events = isinstance(data, EventStream)
     if from_events:
-        raster = _events_as_raster(path, build, window_ms, kep)
+        raster = events_as_raster(data, tables.input_shape, time.step_us, window_ms, kep)
     elif window_ms is not None or kep:
         raise SimulationInputError("--window-ms and --kep apply to event recordings, not to a spike raster")
+    else:
+        raster = np.asarray(data)
     if not np.issubdtype(raster.dtype, np.integer) and raster.dtype != bool:
-        raise SimulationInputError(f"{path}: a spike raster must hold integers, not {raster.dtype}")
+        raise SimulationInputError(f"{what}: a spike raster must hold integers, not {raster.dtype}")
     if raster.ndim == 2:
         raster = raster[:, None]
-    drain = build.manifest.recipe.time.drain_steps_for(len(build.tables.layers))
-    return with_drain(raster.astype(np.int64), drain), from_events
+    return with_drain(raster.astype(np.int64), time.drain_steps_for(len(tables.layers))), from_events
+
+
+def random_inputs(tables: Tables, time: TimeOptions, seed: int, samples: int,
+                  rate: float) -> np.ndarray:
+    """Seeded sparse 0/1 input ``[T + drain, samples, *input_shape]``: each input neuron spikes
+    with probability ``rate`` at each of the recipe's ``time.steps`` steps."""
+    if samples < 1 or not 0.0 < rate <= 1.0:
+        raise ConfigError(f"samples must be >= 1 and the rate in (0, 1], got {samples} and {rate}")
+    rng = np.random.default_rng(seed)
+    spikes = (rng.random((time.steps, samples, *tables.input_shape)) < rate).astype(np.int64)
+    return with_drain(spikes, time.drain_steps_for(len(tables.layers)))
 
 
 def run_input(program: ReferenceProgram, spikes: np.ndarray, from_events: bool) -> ReferenceRun:
@@ -102,3 +130,17 @@ def run_input(program: ReferenceProgram, spikes: np.ndarray, from_events: bool) 
         samples.append((np.repeat(step, spikes[step, b, p, y, x]),
                         np.repeat(input_address(x, y, p, height), spikes[step, b, p, y, x])))
     return simulate_addresses(program, spikes.shape[0], samples)
+
+
+def check_tables_run(program: ReferenceProgram, qgraph: QuantizedGraph, spikes: np.ndarray,
+                     from_events: bool) -> tuple[ReferenceRun, dict, Divergence | None]:
+    """Run ``spikes`` through the tables (reference simulator) and through the quantized graph,
+    and compare: ``(reference run, report, first divergence or None)``. The report holds the
+    steps, the samples and :func:`~snncompiler.sim.compare.agreement` of the two runs."""
+    reference = run_input(program, spikes, from_events)
+    quantized = simulate_quantized(qgraph, program.target, spikes)
+    divergence = first_divergence(quantized.spikes, reference.spikes, program)
+    report = {"steps": int(spikes.shape[0]), "samples": int(spikes.shape[1]),
+              "reference_vs_quantized": agreement(reference.spikes, quantized.spikes),
+              "divergence": None if divergence is None else divergence.as_dict()}
+    return reference, report, divergence
