@@ -3,8 +3,8 @@
 # Paths are relative to this file; command-line flags override any key here (a model file
 # given on the command line replaces the network declared here).
 #
-# The network is declared as data (snncompiler/architecture.py), so it compiles from this
-# file and the weights alone, with no Python; it is the network of dodgenet.py's build()
+# The network is declared as data (snncompiler/frontends/architecture.py), so it compiles from
+# this file and the weights alone, with no Python; it is the network of dodgenet.py's build()
 # (a test holds the two equal). `model: dodgenet.py` instead of `network:` compiles from the
 # Python definition.
 network:

@@ -25,9 +25,10 @@ A recipe (``models/dodgenet.yaml`` is the shipped example)::
       tolerance: 0.02             # a finer tiling is kept within this score of the layer's best
 
 The network comes from ``model`` (a file, as ``snnc compile FILE`` takes it) or, with no Python
-and no model file, from ``network``: an :class:`~snncompiler.architecture.Architecture` (layer
-list, input shape) declared in the recipe, whose weights are ``weights``. A model given on the
-command line replaces the recipe's network.
+and no model file, from ``network``: an
+:class:`~snncompiler.frontends.architecture.Architecture` (layer list, input shape) declared
+in the recipe, whose weights are ``weights``. A model given on the command line replaces the
+recipe's network.
 
 Validation is as strict as the targets': an unknown key, a missing key or a wrong type is a
 :class:`~snncompiler.errors.ConfigError` naming the file and the dotted key. Flags override the
@@ -43,7 +44,7 @@ from typing import Any
 
 from pydantic import Field, ValidationInfo, field_validator
 
-from snncompiler.architecture import Architecture, TimeSpec
+from snncompiler.frontends.architecture import Architecture, TimeSpec
 from snncompiler.errors import ConfigError
 from snncompiler.frontends.nir_import import NirOptions
 from snncompiler.passes.partition import PartitionOptions

@@ -16,7 +16,7 @@ from torch import nn
 
 import snncompiler.nn as snn
 from snncompiler.ir import graph as ir
-from snncompiler.architecture import TimeSpec
+from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.cli import main
 from snncompiler.errors import ModelFormatError
 from snncompiler.frontends import load_model, save_checkpoint, trace

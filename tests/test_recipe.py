@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from snncompiler.errors import ConfigError, TargetError
-from snncompiler.architecture import TimeSpec
+from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.recipe import TimeOptions, resolve_recipe
 from snncompiler.target import load_target
 

@@ -32,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from snncompiler.architecture import TimeSpec
+    from snncompiler.frontends.architecture import TimeSpec
     from snncompiler.errors import ConfigError
     from snncompiler.frontends.checkpoint import write_checkpoint
     from snncompiler.frontends.model_files import load_model

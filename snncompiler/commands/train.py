@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 
-from snncompiler.architecture import TimeSpec
+from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.commands import add_format_option, print_json
 from snncompiler.dodging.dataset import TRAIN_SET, load_set
 from snncompiler.dodging.actions import DESIRED_COUNTS

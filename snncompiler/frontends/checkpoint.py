@@ -5,7 +5,7 @@ Format ``snnc-checkpoint``, version :data:`CHECKPOINT_VERSION`, one dict saved w
 
     {"format": "snnc-checkpoint",
      "version": 1,
-     "architecture": {...},      # snncompiler.architecture.Architecture as plain data
+     "architecture": {...},      # snncompiler.frontends.architecture.Architecture as plain data
      "state_dict": {"conv1.weight": tensor, ...}}
 
 It holds only dicts, lists, strings, numbers, None and tensors, so it loads with
@@ -31,7 +31,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from snncompiler.architecture import ARCHITECTURE_VERSION, Architecture, TimeSpec
+from snncompiler.frontends.architecture import ARCHITECTURE_VERSION, Architecture, TimeSpec
 from snncompiler.errors import GraphError, ModelFormatError
 from snncompiler.frontends.model_files import LoadedModel, check_keys, keyed_for, load_state_dict, sha256_file
 from snncompiler.frontends.sequential import build_module, describe_module
@@ -71,7 +71,7 @@ def parse_architecture(path: Path, data: Any) -> Architecture:
     _check_version(path, "architecture description", data.get("version"), ARCHITECTURE_VERSION)
     return validate_model(Architecture, data, ModelFormatError,
                           f"the architecture description in {path} is invalid",
-                          "see snncompiler/architecture.py for the layer types and their keys")
+                          "see snncompiler/frontends/architecture.py for the layer types and their keys")
 
 
 def parse_checkpoint(path: Path, data: dict) -> Checkpoint:

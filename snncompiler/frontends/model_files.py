@@ -38,7 +38,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from snncompiler.architecture import Architecture
+from snncompiler.frontends.architecture import Architecture
 from snncompiler.ir import graph as ir
 from snncompiler.errors import ModelFormatError
 from snncompiler.frontends.torch_fx import trace

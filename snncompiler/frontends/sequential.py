@@ -1,4 +1,4 @@
-"""An :class:`~snncompiler.architecture.Architecture` to an ``nn.Sequential`` and back.
+"""An :class:`~snncompiler.frontends.architecture.Architecture` to an ``nn.Sequential`` and back.
 
 A registry keyed by Python types (``@layer_type(snn.Conv2d, Conv2dSpec)``) pairs each module
 type of :mod:`snncompiler.nn` with its description: ``describe`` reads every parameter off a
@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 import snncompiler.nn as snn
-from snncompiler.architecture import (
+from snncompiler.frontends.architecture import (
     ARCHITECTURE_VERSION, Architecture, AvgPool2dSpec, Conv2dSpec, CubaLIFSpec, FlattenSpec,
     LinearSpec, SequentialSpec, SumPool2dSpec, TimeSpec)
 from snncompiler.errors import ModelFormatError
