@@ -7,14 +7,13 @@ import importlib.util
 import json
 from pathlib import Path
 
-
-from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.commands import add_format_option, print_json
 from snncompiler.dodging.dataset import TRAIN_SET, load_set
 from snncompiler.dodging.actions import DESIRED_COUNTS
 from snncompiler.dodging.train import TrainConfig, train
 from snncompiler.errors import ConfigError
 from snncompiler.events.prepare import DEFAULT_STEP_US
+from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.frontends.checkpoint import write_checkpoint
 from snncompiler.frontends.sequential import describe_module
 
