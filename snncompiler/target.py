@@ -19,9 +19,10 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from snncompiler.errors import TargetError
 from snncompiler.schema import read_yaml_mapping, validate_model
+from snncompiler.shipped import shipped_dir
 
 #: Folder of the targets shipped with the project (the repository's ``targets/``).
-TARGETS_DIR = Path(__file__).resolve().parent.parent / "targets"
+TARGETS_DIR = shipped_dir("targets")
 
 
 #: A mesh layout: [east-west, north-south].

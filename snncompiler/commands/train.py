@@ -16,9 +16,10 @@ from snncompiler.events.prepare import DEFAULT_STEP_US
 from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.frontends.checkpoint import write_checkpoint
 from snncompiler.frontends.sequential import describe_module
+from snncompiler.shipped import shipped_dir
 
 #: models/dodgenet.py, the network definition that ships with the project.
-DODGENET_PY = Path(__file__).resolve().parents[2] / "models" / "dodgenet.py"
+DODGENET_PY = shipped_dir("models") / "dodgenet.py"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

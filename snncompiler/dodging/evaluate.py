@@ -33,6 +33,7 @@ from snncompiler.artifact import Build, load
 
 from snncompiler.dodging.dataset import SAMPLE_MS, SampleSet, load_set, synthesize_set, window_spikes
 from snncompiler.dodging.shortcut import PositionClassifier
+from snncompiler.shipped import shipped_dir
 from snncompiler.sim.compare import decide
 from snncompiler.dodging.train import count_spiking_layers, output_counts
 from snncompiler.errors import ConfigError
@@ -145,7 +146,7 @@ def evaluate_set(program: ReferenceProgram, model: nn.Module | None, samples: Sa
 
 
 #: The project's DodgeNet definition and its shipped weights.
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+MODELS_DIR = shipped_dir("models")
 DEFINITION = MODELS_DIR / "dodgenet.py"
 
 
