@@ -4,7 +4,7 @@ where they belong, modules stay small, and the light commands start without eith
 The stack (a module may import its own layer and the layers below it, never one above):
 
     errors, parallel, shipped             generic; where the shipped targets and models are
-    ir, architecture                      the data between stages
+    ir                                    the data between stages
     schema, target, quant, costs          the hardware model
     nn, events                            torch modules for training; event-camera input
     frontends, passes                     model files -> Graph; the compiler stages and checks
@@ -33,7 +33,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "snncompiler"
 
 LAYERS = (
     ("errors", "parallel", "shipped"),
-    ("ir", "architecture"),
+    ("ir",),
     ("schema", "target", "quant", "costs"),
     ("nn", "events"),
     ("frontends", "passes"),
