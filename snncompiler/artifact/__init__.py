@@ -50,7 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from snncompiler import __version__
-from snncompiler.artifact.checks import placement_problems
+from snncompiler.artifact.placement_doc import placement_problems
 from snncompiler.artifact.format import SCHEMA_VERSION, FileEntry, Manifest, PlacementDoc, TargetRecord
 from snncompiler.artifact.io import (
     MANIFEST_NAME, DirectoryReader, DirectoryWriter, encode_json, fingerprint, parse_json,

@@ -13,7 +13,7 @@ from snncompiler.dodging.evaluate import (EvalTask, compile_dodgenet, evaluate_t
                                           shipped_weights, window_set)
 from snncompiler.dodging.shortcut import fit_position_classifier
 from snncompiler.errors import ConfigError
-from snncompiler.dodging.report import plot_results, result_table
+from snncompiler.dodging.figures import plot_results, result_table
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
