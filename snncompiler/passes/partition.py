@@ -3,7 +3,7 @@ r"""The partition stage: :class:`~snncompiler.ir.qgraph.QuantizedGraph` -> :clas
 1. Tile every layer (:mod:`snncompiler.passes.tiling`), last layer first, so each layer knows
    how its consumers are cut and hence the output axons each of its neurons needs (one per
    consumer tile it feeds): splitting a layer changes its sources' costs.
-2. Pack the tiles ("pieces") onto cores (:mod:`snncompiler.passes.pack`), first-fit
+2. Pack the tiles ("pieces") onto cores (:mod:`snncompiler.passes.core_packing`), first-fit
    decreasing on every resource at once (compartments, input axons, output axons, synapse
    words, compartment and threshold profiles), so small pieces of different layers share a
    core.
@@ -28,7 +28,7 @@ from snncompiler.ir.partitioning import (ADDITIVE, RESOURCES, CoreUsage, LayerPa
                                          Partitioning, Piece, Tiling)
 from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
 from snncompiler.passes.layout import grid_shape
-from snncompiler.passes.pack import pack_pieces, piece_traffic
+from snncompiler.passes.core_packing import pack_pieces, piece_traffic
 from snncompiler.passes.tiling import TilingChoice, TilingEvaluator, choose_tiling, core_limits, layer_layout
 from snncompiler.schema import StrictOptions
 from snncompiler.target import Target

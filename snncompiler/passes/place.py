@@ -31,7 +31,7 @@ from snncompiler.errors import PlacementError
 from snncompiler.ir.partitioning import ADDITIVE, Partitioning
 from snncompiler.ir.placement import Placement
 from snncompiler.passes.layout import unique_pairs
-from snncompiler.passes.pack import piece_traffic
+from snncompiler.passes.core_packing import piece_traffic
 from snncompiler.target import Target, list_target_names, load_target
 
 #: Above this many cores per chip pair the Kernighan-Lin refinement is skipped (time).
@@ -41,7 +41,7 @@ _KL_MAX_NODES = 512
 def traffic_graph(partitioning: Partitioning, activity: dict[str, np.ndarray] | None = None) -> np.ndarray:
     """Edges ``(src_core, dst_core, routes)`` between virtual cores (module docstring); with
     ``activity`` (spike counts per source neuron, by layer) the weight counts spikes sent
-    (:func:`~snncompiler.passes.pack.piece_traffic`)."""
+    (:func:`~snncompiler.passes.core_packing.piece_traffic`)."""
     pieces = piece_traffic(partitioning.pieces, partitioning.layers, activity)
     if pieces.size == 0:
         return np.zeros((0, 3), dtype=np.int64)
