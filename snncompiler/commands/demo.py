@@ -1,6 +1,7 @@
 """``snnc demo``: the paper's system end to end on shipped defaults.
 
-Renders a small seeded test set with the synthetic event camera, keeps the key events (KEP),
+Renders a small seeded test set with the synthetic event camera (its default ``crossing`` scene:
+the label is the direction of lateral motion), keeps the key events (KEP),
 compiles the shipped DodgeNet for the target, runs the reference simulator event by event
 through the build's event map, decodes the actions (Eq. 21) and prints the success rate with
 the energy estimate next to the paper's measured figures.
