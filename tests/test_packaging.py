@@ -20,8 +20,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _tracked() -> list[str]:
-    return subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
-                          check=True).stdout.split()
+    """The checkout's tracked files (the test needs a git checkout to know what ships)."""
+    done = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True)
+    if done.returncode != 0 or not done.stdout:
+        pytest.skip(f"{ROOT} is not a git checkout")
+    return done.stdout.split()
 
 
 @pytest.fixture(scope="module")
