@@ -31,6 +31,7 @@ COMMANDS = {
     "verify": ("verify", "check a build's tables against its network"),
     "run": ("run", "the robot loop: stream events in, actions out"),
     "eval": ("evaluate", "success rate per data set, window and KEP, on the chip and in float"),
+    "experiment": ("experiment", "the paper's comparison: fig6, table4, table5, table6 or all"),
     "demo": ("demo", "event camera -> KEP -> compiled DodgeNet on the reference simulator -> "
                      "dodge actions"),
 }

@@ -1,34 +1,37 @@
-"""``snnc train``: train DodgeNet on a synthetic data set's indoor normal-light balls."""
+"""``snnc train``: train DodgeNet, or a baseline of the paper's comparison, on a synthetic data
+set's indoor normal-light balls (schemes: :mod:`snncompiler.dodging.schemes`)."""
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 from pathlib import Path
 
 from snncompiler.commands import add_format_option, print_json
 from snncompiler.dodging.dataset import TRAIN_SET, load_set
 from snncompiler.dodging.actions import DESIRED_COUNTS
-from snncompiler.dodging.train import TrainConfig, train
+from snncompiler.dodging.schemes import SCHEMES, is_spiking, load_dodgenet_module, train_scheme
+from snncompiler.dodging.train import TrainConfig
 from snncompiler.errors import ConfigError
 from snncompiler.events.prepare import DEFAULT_STEP_US
 from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.frontends.checkpoint import write_checkpoint
 from snncompiler.frontends.sequential import describe_module
-from snncompiler.shipped import shipped_dir
-
-#: models/dodgenet.py, the network definition that ships with the project.
-DODGENET_PY = shipped_dir("models") / "dodgenet.py"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "train", description="Train DodgeNet (models/dodgenet.py) on the indoor normal-light balls of a "
-                             "data set: loss Eq. 9, Adam. Writes the best epoch as a self-describing "
-                             "checkpoint (architecture + state_dict, for `snnc compile OUTPUT`) to OUTPUT, "
-                             "a summary to OUTPUT with suffix .json, and every epoch's checkpoint to "
-                             "the checkpoint directory.")
+                    "data set: loss Eq. 9, Adam. Writes the best epoch as a self-describing "
+                    "checkpoint (architecture + state_dict, for `snnc compile OUTPUT`) to OUTPUT, "
+                    "a summary to OUTPUT with suffix .json, and every epoch's checkpoint to "
+                    "the checkpoint directory. --scheme picks the network and its input: "
+                    "ours (DodgeNet on the binned events), ef-snn (DodgeNet on the rate-coded "
+                    "event frame), ef-ann (float CNN on the event frame), est-ann (learnt event "
+                    "spike tensor + float CNN; both float schemes save plain state_dicts); all "
+                    "under the same training policy.")
+    parser.add_argument("--scheme", choices=SCHEMES, default="ours",
+                        help="which network and input to train (default ours)")
     parser.add_argument("--data", required=True, type=Path,
                         help="data set directory (from `snnc dataset synth`)")
     parser.add_argument("--window", type=int, default=100, choices=sorted(DESIRED_COUNTS),
@@ -58,16 +61,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def load_dodgenet_module():
-    """Import models/dodgenet.py (it is not part of the installed package)."""
-    if not DODGENET_PY.is_file():
-        raise ConfigError(f"{DODGENET_PY} is missing", ["run snnc from a project checkout"])
-    spec = importlib.util.spec_from_file_location("dodgenet", DODGENET_PY)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -79,20 +72,22 @@ def run(args: argparse.Namespace) -> int:
         if args.threads < 1:
             raise ConfigError(f"--threads {args.threads} must be at least 1")
         torch.set_num_threads(args.threads)
-    torch.manual_seed(config.seed)
-    dodgenet = load_dodgenet_module()
-    model = dodgenet.build()
-    architecture = describe_module(model, dodgenet.INPUT_SHAPE,
-                                   TimeSpec(steps=config.window_ms, step_us=DEFAULT_STEP_US))
+    save = torch.save
+    if is_spiking(args.scheme):
+        dodgenet = load_dodgenet_module()
+        architecture = describe_module(dodgenet.build(), dodgenet.INPUT_SHAPE,
+                                       TimeSpec(steps=config.window_ms, step_us=DEFAULT_STEP_US))
 
-    def save(state: dict, path: Path) -> None:
-        write_checkpoint(path, architecture, state)
+        def save(state: dict, path: Path) -> None:
+            write_checkpoint(path, architecture, state)
 
     checkpoints = args.checkpoint_dir or args.output.with_name(args.output.name + ".checkpoints")
-    result = train(model, samples, config, checkpoint_dir=checkpoints, save_state=save)
+    _, result = train_scheme(args.scheme, samples, config, checkpoint_dir=checkpoints,
+                             save_state=save)
+    args.output.parent.mkdir(parents=True, exist_ok=True)
     save(result.best_state, args.output)
-    summary = result.as_dict() | {"output": str(args.output), "checkpoints": str(checkpoints),
-                                  "data": str(args.data)}
+    summary = result.as_dict() | {"scheme": args.scheme, "output": str(args.output),
+                                  "checkpoints": str(checkpoints), "data": str(args.data)}
     args.output.with_suffix(".json").write_text(json.dumps(summary, indent=2, sort_keys=True)
                                                 + "\n")
     if args.format == "json":

@@ -31,7 +31,8 @@ from torch import nn
 
 from snncompiler.artifact import Build, load
 
-from snncompiler.dodging.dataset import SAMPLE_MS, SampleSet, load_set, synthesize_set, window_spikes
+from snncompiler.dodging.dataset import SAMPLE_MS, SampleSet, load_set, synthesize_set
+from snncompiler.dodging.inputs import spike_encoding
 from snncompiler.dodging.shortcut import PositionClassifier
 from snncompiler.shipped import shipped_dir
 from snncompiler.sim.compare import decide
@@ -41,7 +42,7 @@ from snncompiler.ir.event_map import input_address
 from snncompiler.events.kep import extract_key_events
 from snncompiler.frontends.model_files import load_model
 from snncompiler.parallel import ordered_map
-from snncompiler.sim.energy import estimate
+from snncompiler.sim.energy import EnergyEstimate, estimate
 from snncompiler.pipeline import compile_recipe
 from snncompiler.recipe import resolve_recipe
 from snncompiler.sim.reference import ReferenceProgram, load_program, simulate_addresses
@@ -89,28 +90,54 @@ def window_set(samples: SampleSet, window_ms: float, use_kep: bool, seed: int = 
                      samples.n_object_events, samples.n_noise_events, samples.width, samples.height)
 
 
-def window_addresses(samples: SampleSet, index: int, window_ms: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(step, address)`` of every binned input spike of one window (Eq. 3 addresses)."""
-    spikes = window_spikes(samples, index, window_ms)
+def window_addresses(samples: SampleSet, index: int, window_ms: float,
+                     encoding: str = "events") -> tuple[np.ndarray, np.ndarray]:
+    """``(step, address)`` of every input spike of one window (Eq. 3 addresses), the window
+    spike-encoded by ``encoding`` (:mod:`snncompiler.dodging.inputs`; default: binned events)."""
+    spikes = spike_encoding(encoding)(samples, index, window_ms)
     step, polarity, y, x = np.nonzero(spikes)
     return step.astype(np.int64), input_address(x, y, polarity, samples.height)
+
+
+@dataclass
+class ChipRun:
+    """Output counts of a set on the chip and the simulator's counters summed over it."""
+
+    counts: np.ndarray
+    counters: dict[str, int]
+    energy: list[tuple[EnergyEstimate, int]]
+    """Per simulated batch: the estimate per inference and the batch's sample count."""
+
+    def mean(self, value) -> float:
+        """Sample-weighted mean over the batches of ``value(estimate)``."""
+        total = sum(n for _, n in self.energy)
+        return sum(value(e) * n for e, n in self.energy) / max(1, total)
+
+
+def chip_run(program: ReferenceProgram, samples: SampleSet, window_ms: float, n_drain: int,
+             batch: int = 16, encoding: str = "events", progress=None) -> ChipRun:
+    """Every sample of ``samples`` through the chip (module docstring); ``progress(done)``
+    after each batch."""
+    n_steps = int(round(window_ms)) + n_drain
+    counts, energy, counters = [], [], {}
+    sizes = np.diff(program.comp_offset)
+    for start in range(0, len(samples), batch):
+        stimuli = [window_addresses(samples, i, window_ms, encoding)
+                   for i in range(start, min(start + batch, len(samples)))]
+        run = simulate_addresses(program, n_steps, stimuli)
+        counts.append(run.output_counts())
+        energy.append((estimate(run.counters, run.core_work, sizes, program.target), len(stimuli)))
+        counters = {k: counters.get(k, 0) + v for k, v in run.counters.items()}
+        if progress is not None:
+            progress(start + len(stimuli))
+    return ChipRun(np.concatenate(counts), counters, energy)
 
 
 def chip_counts(program: ReferenceProgram, samples: SampleSet, window_ms: float,
                 n_drain: int, batch: int = 16) -> tuple[np.ndarray, float]:
     """Output counts ``[n, 2]`` on the chip and the mean energy estimate per inference (uJ)."""
-    n_steps = int(round(window_ms)) + n_drain
-    counts, energy = [], []
-    sizes = np.diff(program.comp_offset)
-    for start in range(0, len(samples), batch):
-        stimuli = [window_addresses(samples, i, window_ms)
-                   for i in range(start, min(start + batch, len(samples)))]
-        run = simulate_addresses(program, n_steps, stimuli)
-        counts.append(run.output_counts())
-        energy.append((estimate(run.counters, run.core_work, sizes, program.target).total_pj / 1e6,
-                       len(stimuli)))
-    mean_uj = sum(e * n for e, n in energy) / max(1, sum(n for _, n in energy))
-    return np.concatenate(counts), mean_uj
+    run = chip_run(program, samples, window_ms, n_drain, batch)
+    return run.counts, run.mean(lambda e: e.total_pj / 1e6)
 
 
 def evaluate_set(program: ReferenceProgram, model: nn.Module | None, samples: SampleSet,

@@ -39,7 +39,8 @@ from torch import nn
 
 from snncompiler.dodging.actions import desired_counts
 from snncompiler.sim.compare import decide
-from snncompiler.dodging.dataset import SampleSet, load_set, window_spikes
+from snncompiler.dodging.dataset import SampleSet, load_set
+from snncompiler.dodging.inputs import spike_encoding
 from snncompiler.dodging.loss import spike_count_loss
 from snncompiler.errors import ConfigError
 from snncompiler.nn import CubaLIF
@@ -57,6 +58,7 @@ class TrainConfig:
     val_fraction: float = 0.1
     n_train: int | None = None  # use only the first n training samples (None: all)
     kep_fraction: float = 0.0  # probability that a sample trains on its key events (KEP)
+    input: str = "events"  # spike encoding of a window (dodging.inputs.SPIKE_ENCODINGS)
 
 
 @dataclass
@@ -85,23 +87,23 @@ KEP_STREAM = 1
 
 def batch_input(samples: SampleSet, indices: np.ndarray, window_ms: float, n_drain: int,
                 kep_samples: SampleSet | None = None,
-                use_kep: np.ndarray | None = None) -> torch.Tensor:
+                use_kep: np.ndarray | None = None, encoding: str = "events") -> torch.Tensor:
     """Float spikes ``[W + n_drain, B, 2, H, W']`` of the given samples, drain steps zero.
 
     Sample ``i`` comes from ``kep_samples`` (its key events) where ``use_kep[i]``, else from
-    ``samples``.
+    ``samples``; ``encoding`` names its spike encoding (:mod:`snncompiler.dodging.inputs`).
     """
     def source(i: int) -> SampleSet:
         return kep_samples if use_kep is not None and use_kep[i] else samples
 
-    spikes = np.stack([window_spikes(source(int(i)), int(i), window_ms) for i in indices],
-                      axis=1)
+    encode = spike_encoding(encoding)
+    spikes = np.stack([encode(source(int(i)), int(i), window_ms) for i in indices], axis=1)
     drain = np.zeros((n_drain,) + spikes.shape[1:], spikes.dtype)
     return torch.from_numpy(np.concatenate([spikes, drain])).float()
 
 
 def output_counts(model: nn.Module, samples: SampleSet, window_ms: float, batch: int = 32,
-                  indices: np.ndarray | None = None) -> np.ndarray:
+                  indices: np.ndarray | None = None, encoding: str = "events") -> np.ndarray:
     """Output spike counts ``[n, 2]`` (int64) of the float model, no gradient."""
     indices = np.arange(len(samples)) if indices is None else np.asarray(indices)
     n_drain = count_spiking_layers(model)
@@ -109,7 +111,8 @@ def output_counts(model: nn.Module, samples: SampleSet, window_ms: float, batch:
     model.eval()
     with torch.no_grad():
         for start in range(0, len(indices), batch):
-            x = batch_input(samples, indices[start:start + batch], window_ms, n_drain)
+            x = batch_input(samples, indices[start:start + batch], window_ms, n_drain,
+                            encoding=encoding)
             counts.append(model(x).sum(0).round().long().numpy())
     return np.concatenate(counts) if counts else np.zeros((0, 2), np.int64)
 
@@ -165,7 +168,7 @@ def split_indices(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, n
     return np.sort(order[:n - n_val]), np.sort(order[n - n_val:])
 
 
-def _progress(epoch: int, step: int, n_steps: int, loss: float, seconds: float) -> None:
+def show_progress(epoch: int, step: int, n_steps: int, loss: float, seconds: float) -> None:
     eta = seconds / step * (n_steps - step)
     print(f"\repoch {epoch}: batch {step}/{n_steps} loss {loss:8.2f} "
           f"({seconds / step:.2f} s/batch, epoch ETA {eta:4.0f} s)", end="", file=sys.stderr,
@@ -190,7 +193,8 @@ def train_epoch(model: nn.Module, optimizer: torch.optim.Optimizer, samples: Sam
     model.train()
     for step in range(n_steps):
         chunk = order[step * config.batch:(step + 1) * config.batch]
-        x = batch_input(samples, chunk, config.window_ms, n_drain, kep_samples, use_kep)
+        x = batch_input(samples, chunk, config.window_ms, n_drain, kep_samples, use_kep,
+                        config.input)
         labels = torch.from_numpy(samples.labels[chunk])
         loss = spike_count_loss(model(x).sum(0), labels, n_true, n_false)
         optimizer.zero_grad()
@@ -198,7 +202,7 @@ def train_epoch(model: nn.Module, optimizer: torch.optim.Optimizer, samples: Sam
         optimizer.step()
         losses.append(loss.item())
         if verbose:
-            _progress(epoch, step + 1, n_steps, float(np.mean(losses)), time.perf_counter() - start)
+            show_progress(epoch, step + 1, n_steps, float(np.mean(losses)), time.perf_counter() - start)
     if verbose:
         print(file=sys.stderr)
     return float(np.mean(losses))
@@ -210,11 +214,13 @@ def validate(model: nn.Module, samples: SampleSet, val_idx: np.ndarray, config: 
     plus ``val_score``: their mix :math:`(1 - F) acc_{raw} + F acc_{KEP}` (module docstring)."""
     if not len(val_idx):
         return {}
-    counts = output_counts(model, samples, config.window_ms, config.batch, val_idx)
+    counts = output_counts(model, samples, config.window_ms, config.batch, val_idx,
+                           config.input)
     row = {"val_accuracy": accuracy(counts, samples.labels[val_idx])}
     if kep_samples is None:
         return row | {"val_score": row["val_accuracy"]}
-    counts = output_counts(model, kep_samples, config.window_ms, config.batch, val_idx)
+    counts = output_counts(model, kep_samples, config.window_ms, config.batch, val_idx,
+                           config.input)
     row["val_kep_accuracy"] = accuracy(counts, samples.labels[val_idx])
     score = ((1 - config.kep_fraction) * row["val_accuracy"]
              + config.kep_fraction * row["val_kep_accuracy"])
@@ -229,25 +235,43 @@ def train(model: nn.Module, samples: SampleSet, config: TrainConfig,
     Every epoch's state_dict goes to ``save_state(state, checkpoint_dir / "epoch_NNN.pt")``.
     """
     desired_counts(config.window_ms)  # refuse a window without Table 3 counts up front
-    if config.epochs < 1 or config.batch < 1:
-        raise ConfigError(f"epochs={config.epochs} and batch={config.batch} must be >= 1")
     kep_mask(0, config.kep_fraction, config.seed, 0)  # refuse a bad fraction up front
-    torch.manual_seed(config.seed)
-    n = len(samples) if config.n_train is None else min(config.n_train, len(samples))
-    train_idx, val_idx = split_indices(n, config.val_fraction, config.seed)
+    spike_encoding(config.input)  # and an unknown input encoding
+    train_idx, val_idx = prepare_run(samples, config)
     kep_samples = None
     if config.kep_fraction > 0:
+        n = len(train_idx) + len(val_idx)
         kep_samples = kep_windows(samples.subset(np.arange(n)), config.window_ms, config.seed)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+
+    def epoch_fn(epoch: int) -> dict:
+        loss = train_epoch(model, optimizer, samples, train_idx, config, epoch, verbose,
+                           kep_samples)
+        return ({"epoch": epoch, "train_loss": round(loss, 4)}
+                | validate(model, samples, val_idx, config, kep_samples))
+    return run_epochs(model, config, epoch_fn, checkpoint_dir, verbose, save_state)
+
+
+def prepare_run(samples: SampleSet, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Check the epoch and batch counts, seed torch, and split: ``(train, validation)``."""
+    if config.epochs < 1 or config.batch < 1:
+        raise ConfigError(f"epochs={config.epochs} and batch={config.batch} must be >= 1")
+    torch.manual_seed(config.seed)
+    n = len(samples) if config.n_train is None else min(config.n_train, len(samples))
+    return split_indices(n, config.val_fraction, config.seed)
+
+
+def run_epochs(model: nn.Module, config: TrainConfig, epoch_fn, checkpoint_dir: str | Path | None,
+               verbose: bool, save_state: Callable[[dict, Path], None] = torch.save) -> TrainResult:
+    """Call ``epoch_fn(epoch) -> row`` for every epoch; keep the best state (by the row's
+    ``val_score``, then the lower ``train_loss``) and save each epoch's state_dict with
+    ``save_state``."""
     result, start = TrainResult(config), time.perf_counter()
     best_key = (-1.0, 0.0)
     for epoch in range(1, config.epochs + 1):
-        loss = train_epoch(model, optimizer, samples, train_idx, config, epoch, verbose,
-                           kep_samples)
-        row = {"epoch": epoch, "train_loss": round(loss, 4)}
-        row |= validate(model, samples, val_idx, config, kep_samples)
+        row = epoch_fn(epoch)
         result.history.append(row)
-        key = (row.get("val_score", 0.0), -loss)
+        key = (row.get("val_score", 0.0), -row["train_loss"])
         if key > best_key:
             best_key, result.best_epoch = key, epoch
             result.best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}

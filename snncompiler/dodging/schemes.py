@@ -1,0 +1,119 @@
+"""The four schemes of the paper's comparison (section IV-A), by name.
+
+=========  ===========================================  ======================================
+scheme     network                                      input (:mod:`~snncompiler.dodging.inputs`)
+=========  ===========================================  ======================================
+ours       DodgeNet (``models/dodgenet.py``), spiking   the events, binned into 1 ms steps
+ef-snn     DodgeNet, spiking                            the normalised event frame, rate-coded
+                                                        at every step
+ef-ann     :func:`~.baselines.build_ef_ann`, float CNN   the standardised event frame
+est-ann    :func:`~.baselines.build_est_ann`             the event spike tensor (learnt kernel)
+=========  ===========================================  ======================================
+
+The spiking schemes train with Eq. 9 (:func:`~snncompiler.dodging.train.train`) and run on
+the chip like ours (compiled by snnc, simulated by the reference simulator); the float ones
+train with cross-entropy (:func:`~snncompiler.dodging.ann_train.train_ann`). Weights are read
+with ``torch.load(..., weights_only=True)``: a self-describing checkpoint (what ``snnc train``
+writes for the spiking schemes) or a plain ``state_dict`` (the float schemes).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from snncompiler.sim.compare import decide
+from snncompiler.dodging.ann_train import ann_decisions, ann_scores, train_ann
+from snncompiler.dodging.baselines import build_ef_ann, build_est_ann
+from snncompiler.dodging.dataset import SampleSet
+from snncompiler.dodging.train import TrainConfig, TrainResult, output_counts, train
+from snncompiler.errors import ConfigError
+from snncompiler.frontends.model_files import load_state_dict
+from snncompiler.shipped import shipped_dir
+
+SCHEMES = ("ours", "ef-snn", "ef-ann", "est-ann")
+#: Spiking scheme -> its spike encoding (``TrainConfig.input``).
+SPIKE_INPUT = {"ours": "events", "ef-snn": "frame"}
+#: Display names, as in the paper.
+LABELS = {"ours": "Ours", "ef-snn": "EF-SNN", "ef-ann": "EF-ANN", "est-ann": "EST-ANN"}
+
+#: The project's DodgeNet definition (not part of the installed package).
+DODGENET_PY = shipped_dir("models") / "dodgenet.py"
+
+
+def load_dodgenet_module():
+    """Import ``models/dodgenet.py``."""
+    if not DODGENET_PY.is_file():
+        raise ConfigError(f"{DODGENET_PY} is missing", ["run snnc from a project checkout"])
+    spec = importlib.util.spec_from_file_location("dodgenet", DODGENET_PY)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def check_scheme(scheme: str) -> str:
+    """``scheme`` if it is one of :data:`SCHEMES`, else a :class:`ConfigError`."""
+    if scheme not in SCHEMES:
+        raise ConfigError(f"unknown scheme {scheme!r}", [f"the schemes are: {', '.join(SCHEMES)}"])
+    return scheme
+
+
+def is_spiking(scheme: str) -> bool:
+    """Whether the scheme runs on the chip (a DodgeNet)."""
+    return check_scheme(scheme) in SPIKE_INPUT
+
+
+def build_model(scheme: str, seed: int = 0, initialise: bool = True) -> nn.Module:
+    """A freshly initialised network of ``scheme``, seeded (``initialise=False``: skip the
+    EST kernel's fit, for weights loaded next)."""
+    torch.manual_seed(seed)
+    if is_spiking(scheme):
+        return load_dodgenet_module().build()
+    return build_ef_ann() if scheme == "ef-ann" else build_est_ann(seed=seed, fit_kernel=initialise)
+
+
+def train_scheme(scheme: str, samples: SampleSet, config: TrainConfig,
+                 checkpoint_dir: str | Path | None = None, verbose: bool = True,
+                 save_state: Callable[[dict, Path], None] = torch.save,
+                 ) -> tuple[nn.Module, TrainResult]:
+    """Build and train ``scheme``'s network under ``config`` (same policy for all); every
+    epoch's state goes to ``save_state(state, checkpoint_dir / "epoch_NNN.pt")``."""
+    model = build_model(scheme, config.seed)
+    if is_spiking(scheme):
+        config = replace(config, input=SPIKE_INPUT[scheme])
+        return model, train(model, samples, config, checkpoint_dir, verbose, save_state)
+    if config.kep_fraction:
+        raise ConfigError(f"--kep-fraction applies to the spiking schemes, not to {scheme}")
+    return model, train_ann(model, samples, config, checkpoint_dir, verbose, save_state)
+
+
+def load_model(scheme: str, weights: str | Path) -> nn.Module:
+    """``scheme``'s network with the state_dict at ``weights``."""
+    weights = Path(weights)
+    if not weights.is_file():
+        raise ConfigError(f"no trained weights at {weights}",
+                          [f"train them with `snnc train --scheme {scheme}`"])
+    model = build_model(scheme, initialise=False)
+    try:
+        model.load_state_dict(load_state_dict(weights))
+    except (RuntimeError, KeyError) as exc:
+        raise ConfigError(f"{weights}: not a {scheme} state_dict ({str(exc).splitlines()[0]})",
+                          [f"pass weights written by `snnc train --scheme {scheme}`"]) from exc
+    return model
+
+
+def float_decisions(scheme: str, model: nn.Module, samples: SampleSet,
+                    window_ms: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(decisions [n], outputs [n, 2])`` of the float network: spike counts of a spiking
+    scheme (decided by Eq. 21), logits of a float one; -1 = tie."""
+    if is_spiking(scheme):
+        counts = output_counts(model, samples, window_ms, encoding=SPIKE_INPUT[scheme])
+        return decide(counts), counts
+    scores = ann_scores(model, samples, window_ms)
+    return ann_decisions(scores), scores
