@@ -57,7 +57,7 @@ def test_fig6_table_is_built_from_the_json_with_the_paper_beside():
 def tiny_models(tmp_path_factory, dodgenet):
     folder = tmp_path_factory.mktemp("models")
     for scheme in SCHEMES:
-        model = build_model(scheme, seed=1)
+        model = build_model(scheme, seed=1, initialise=False)
         if scheme in ("ours", "ef-snn"):
             with torch.no_grad():  # strong enough that the output layer spikes
                 for index, gain in ((2, 3.0), (6, 3.0), (11, 4.0), (13, 8.0)):

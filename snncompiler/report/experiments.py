@@ -137,10 +137,11 @@ def experiment_markdown(data: dict) -> str:
     """The Markdown of one experiment's JSON (with its settings and run time)."""
     name = data["experiment"]
     settings = data["settings"]
+    dataset = ", ".join(f"{k} {v}" for k, v in sorted(settings["dataset"].items()))
     lines = [f"# {TITLES[name]}", ""] + MARKDOWN[name](data) + [
         "", "Failures: wrong = decided the other side; tie = equal non-zero outputs; silent = no "
         "output spike. Ties and silence count as failures.",
-        f"Settings: data {settings['data']} ({settings['dataset']}), models {settings['models']}, "
+        f"Settings: data {settings['data']} ({dataset}), models {settings['models']}, "
         f"samples per set {settings['n'] or 'all'}, chip subsets {settings['chip_n'] or 'none'} "
         f"(seed {settings['seed']}), target {settings['target']}; {data['seconds']:.0f} s."]
     return "\n".join(lines) + "\n"
