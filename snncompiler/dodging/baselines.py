@@ -72,15 +72,20 @@ class KernelMLP(nn.Module):
         return self.layers[-1](x).reshape(u.shape)
 
 
-def fit_trilinear(kernel: KernelMLP, n_bins: int, steps: int = 1000, seed: int = 0) -> float:
+#: The reference's initialisation: this many Adam steps of 1000 points.
+EST_FIT_STEPS = 1000
+
+
+def fit_trilinear(kernel: KernelMLP, n_bins: int, steps: int | None = None, seed: int = 0,
+                  points: int = 1000) -> float:
     """Fit ``kernel`` to :func:`trilinear_kernel` on :math:`u \\in [-1, 1]` (Adam, lr 0.01,
-    ``steps`` batches of 1000 seeded uniform points, as the reference's initialisation);
-    returns the final mean squared error."""
+    ``steps`` (default :data:`EST_FIT_STEPS`) batches of ``points`` seeded uniform points, as
+    the reference's initialisation); returns the final mean squared error."""
     gen = torch.Generator().manual_seed(seed)
     optimizer = torch.optim.Adam(kernel.parameters(), lr=1e-2)
     loss = torch.zeros(())
-    for _ in range(steps):
-        u = torch.rand(1000, generator=gen) * 2 - 1
+    for _ in range(EST_FIT_STEPS if steps is None else steps):
+        u = torch.rand(points, generator=gen) * 2 - 1
         loss = ((kernel(u) - trilinear_kernel(u, n_bins)) ** 2).mean()
         optimizer.zero_grad()
         loss.backward()

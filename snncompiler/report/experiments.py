@@ -75,7 +75,8 @@ def fig6_markdown(data: dict) -> list[str]:
 
 
 def table4_markdown(data: dict) -> list[str]:
-    best = ", ".join(f"{LABELS[s]} W = {w} ms" for s, w in data["best_window"].items())
+    best = ", ".join(f"{label} W = {data['best_window'][s]} ms" for s, label in LABELS.items()
+                     if s in data["best_window"])
     lo, hi = PAPER_OURS_RANGE
     return ([f"Each scheme at its best fig6 window ({best}) on the eight test sets. Paper: ours "
              f"{_pct(lo)}-{_pct(hi)}% on every set, EF-SNN 89.75% on indoor low-light balls.", ""]
