@@ -13,16 +13,16 @@ import sys
 from pathlib import Path
 
 from snncompiler.errors import ConfigError
+from snncompiler.shipped import shipped_dir
 
 NAMES = ("fig6", "table4", "table5", "table6", "all")
 #: Where `snnc train --scheme S --window W -o MODELS/S_wW.pt` puts the baselines by default.
-DEFAULT_MODELS = Path(__file__).resolve().parents[2] / "models" / "baselines"
+DEFAULT_MODELS = shipped_dir("models") / "baselines"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "experiment", help="the paper's comparison: fig6, table4, table5, table6 or all",
-        description="Evaluate the four schemes (ours, EF-SNN on the compiled network; EF-ANN, "
+        "experiment", description="Evaluate the four schemes (ours, EF-SNN on the compiled network; EF-ANN, "
                     "EST-ANN in float) and write OUT/NAME.md, .json and .png.")
     parser.add_argument("name", choices=NAMES)
     parser.add_argument("--data", required=True, type=Path, help="data set folder (snnc dataset synth)")
