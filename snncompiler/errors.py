@@ -114,3 +114,8 @@ class SourceError(SnncError):
 
 class ChassisError(SnncError):
     """The chassis controller's serial port is missing, silent or answers wrongly."""
+
+
+class OutputPathError(SnncError):
+    """An output cannot be written exactly where it was asked (a folder, a device, a path under
+    a file, a folder that is not writable)."""

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from snncompiler.artifact import failure_report_dir, write_build, write_failure_report
+from snncompiler.artifact import check_destination, failure_report_dir, write_build, write_failure_report
 from snncompiler.artifact.placement_doc import placement_doc
 from snncompiler.errors import ConfigError, PlacementError
 from snncompiler.frontends.checkpoint import load_declared
@@ -99,6 +99,8 @@ def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
     if until == "emit" and recipe.output is None:
         raise ConfigError("no build directory given", ["pass -o DIR, set `output:` in the recipe, "
                                                        "or stop earlier with --until"])
+    if until == "emit":
+        check_destination(recipe.output_path)  # refuse an unwritable output before the work
     seconds: dict[str, float] = {}
     target = load_target(recipe.target)
     if loaded is None:

@@ -57,6 +57,13 @@ DEFAULT_STEPS = 30
 PATH_KEYS = ("model", "weights", "output")
 
 
+#: Most input steps (and drain steps) of one run: the paper's windows are 30..100 steps; a
+#: run of this many already takes minutes in the reference simulator.
+MAX_STEPS = 10_000
+#: Longest event time per step, in microseconds (one second).
+MAX_STEP_US = 1_000_000
+
+
 class TimeOptions(StrictOptions):
     """The run a build is meant for: ``steps`` input steps, then ``drain_steps`` more.
 
@@ -65,9 +72,9 @@ class TimeOptions(StrictOptions):
     :data:`DEFAULT_STEPS`.
     """
 
-    steps: int | None = Field(default=None, gt=0)
-    drain_steps: int | None = Field(default=None, ge=0)
-    step_us: int = Field(default=1000, gt=0)
+    steps: int | None = Field(default=None, gt=0, le=MAX_STEPS)
+    drain_steps: int | None = Field(default=None, ge=0, le=MAX_STEPS)
+    step_us: int = Field(default=1000, gt=0, le=MAX_STEP_US)
 
     def with_model_window(self, window: TimeSpec | None) -> TimeOptions:
         """These options with ``steps`` resolved: as given, else the model's ``window``,

@@ -15,6 +15,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from snncompiler.errors import SnncError
+from snncompiler.safe_files import MAX_CONFIG_BYTES, read_input_bytes
 
 
 #: The safe loader, in C when PyYAML was built with libyaml (ten times faster; same documents).
@@ -34,6 +35,9 @@ class StrictOptions(BaseModel):
 def read_yaml_mapping(path: Path, error: type[SnncError], what: str) -> dict[str, Any]:
     """Parse ``path`` with the safe loader (:data:`SAFE_LOADER`); it must hold a mapping.
 
+    The file must be a regular file (not a FIFO, device or symlink) of at most
+    :data:`~snncompiler.safe_files.MAX_CONFIG_BYTES`.
+
     Parameters
     ----------
     path
@@ -43,14 +47,11 @@ def read_yaml_mapping(path: Path, error: type[SnncError], what: str) -> dict[str
     what
         What the file is, for messages (``"target file"``, ``"recipe"``).
     """
+    data = read_input_bytes(path, what, error, max_bytes=MAX_CONFIG_BYTES)
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise error(f"cannot read {what} {path}: {exc.strerror}") from None
-    try:
-        data = yaml.load(text, Loader=SAFE_LOADER)
-    except yaml.YAMLError as exc:
-        raise error(f"{path} is not valid YAML: {exc}") from None
+        data = yaml.load(data.decode("utf-8"), Loader=SAFE_LOADER)
+    except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as exc:
+        raise error(f"{path} is not valid YAML text: {type(exc).__name__}: {str(exc)[:200]}") from None
     if not isinstance(data, dict):
         raise error(f"{path} must hold a mapping of keys, not {type(data).__name__}")
     return data

@@ -25,8 +25,20 @@ from snncompiler.shipped import shipped_dir
 TARGETS_DIR = shipped_dir("targets")
 
 
+#: Largest energy (pJ), time (ns) or measured figure a target may give: far above any real
+#: Loihi figure, it only keeps absurd values (1e308) out of the estimates' arithmetic.
+MAX_FIGURE = 1e9
+
+#: Per register range, the widest bounds a Loihi-1-like chip may declare (the schema's sanity
+#: limits, not hardware numbers: the shipped values live in targets/loihi1.yaml).
+REGISTER_BOUNDS = {"weight_mixed_sign": (-(1 << 16), 1 << 16), "weight_excitatory": (0, 1 << 16),
+                   "weight_exponent": (-16, 16), "vth_mant": (1, 1 << 24),
+                   "bias_mant": (-(1 << 20), 1 << 20), "bias_exp": (0, 16),
+                   "decay_u": (0, 1 << 16), "decay_v": (0, 1 << 16), "refract_delay": (1, 1 << 10),
+                   "synaptic_delay": (0, 1 << 10), "voltage": (-(1 << 31), 1 << 31)}
+
 #: A mesh layout: [east-west, north-south].
-Grid = Annotated[list[Annotated[int, Field(gt=0)]], Field(min_length=2, max_length=2)]
+Grid = Annotated[list[Annotated[int, Field(gt=0, le=1 << 12)]], Field(min_length=2, max_length=2)]
 
 
 class _Strict(BaseModel):
@@ -55,59 +67,70 @@ class IntRange(_Strict):
 class CoreLimits(_Strict):
     """What one neuro-core holds (Loihi 1: DESIGN section 3)."""
 
-    compartments: int = Field(gt=0)
-    input_axons: int = Field(gt=0)
-    output_axons: int = Field(gt=0)
-    synapse_memory_words: int = Field(gt=0)
-    synapse_word_bits: int = Field(gt=0)
-    synapse_run_max: int = Field(gt=0)
-    synapse_run_header_bits: int = Field(ge=0)
-    synapse_index_bits: int = Field(ge=0)
-    synapse_delay_bits_max: int = Field(ge=0)
-    synapse_tag_bits: int = Field(ge=0)
-    compartment_profiles_max: int = Field(gt=0)
-    threshold_profiles_max: int = Field(gt=0)
-    axon_compartment_base_max: int = Field(ge=0)
+    compartments: int = Field(gt=0, le=1 << 14)
+    input_axons: int = Field(gt=0, le=1 << 16)
+    output_axons: int = Field(gt=0, le=1 << 16)
+    synapse_memory_words: int = Field(gt=0, le=1 << 20)
+    synapse_word_bits: int = Field(gt=0, le=512)
+    synapse_run_max: int = Field(gt=0, le=1 << 12)
+    synapse_run_header_bits: int = Field(ge=0, le=64)
+    synapse_index_bits: int = Field(ge=0, le=32)
+    synapse_delay_bits_max: int = Field(ge=0, le=16)
+    synapse_tag_bits: int = Field(ge=0, le=16)
+    compartment_profiles_max: int = Field(gt=0, le=1 << 10)
+    threshold_profiles_max: int = Field(gt=0, le=1 << 10)
+    axon_compartment_base_max: int = Field(ge=0, le=1 << 16)
 
 
 class Registers(_Strict):
     """Register widths and legal ranges of a compartment and its synapses."""
 
-    weight_bits: int = Field(gt=0)
+    weight_bits: int = Field(gt=0, le=16)
     weight_mixed_sign: IntRange
     weight_excitatory: IntRange
     weight_exponent: IntRange
-    weight_shift: int = Field(ge=0)
-    threshold_shift: int = Field(ge=0)
+    weight_shift: int = Field(ge=0, le=24)
+    threshold_shift: int = Field(ge=0, le=24)
     vth_mant: IntRange
     bias_mant: IntRange
     bias_exp: IntRange
-    decay_bits: int = Field(gt=0)
+    decay_bits: int = Field(gt=0, le=24)
     decay_u: IntRange
     decay_v: IntRange
     refract_delay: IntRange
     synaptic_delay: IntRange
-    input_bits: int = Field(gt=0)
-    current_bits: int = Field(gt=0)
+    input_bits: int = Field(gt=0, le=62)
+    current_bits: int = Field(gt=0, le=62)
     voltage: IntRange
+
+    @model_validator(mode="after")
+    def _within_bounds(self) -> Registers:
+        problems = [f"{name} {getattr(self, name).min}..{getattr(self, name).max} is not within "
+                    f"{lo}..{hi}" for name, (lo, hi) in REGISTER_BOUNDS.items()
+                    if not lo <= getattr(self, name).min <= getattr(self, name).max <= hi]
+        if not self.voltage.min < 0 < self.voltage.max:
+            problems.append(f"voltage {self.voltage.min}..{self.voltage.max} must hold 0 strictly inside")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
 
 
 class EnergyFigures(_Strict):
     """Per-operation energies in picojoules (Davies et al. 2018, pre-silicon)."""
 
-    synaptic_op_pj: float = Field(gt=0)
-    neuron_update_inactive_pj: float = Field(gt=0)
-    neuron_update_active_pj: float = Field(gt=0)
-    spike_within_tile_pj: float = Field(gt=0)
-    hop_east_west_pj: float = Field(gt=0)
-    hop_north_south_pj: float = Field(gt=0)
+    synaptic_op_pj: float = Field(gt=0, le=MAX_FIGURE)
+    neuron_update_inactive_pj: float = Field(gt=0, le=MAX_FIGURE)
+    neuron_update_active_pj: float = Field(gt=0, le=MAX_FIGURE)
+    spike_within_tile_pj: float = Field(gt=0, le=MAX_FIGURE)
+    hop_east_west_pj: float = Field(gt=0, le=MAX_FIGURE)
+    hop_north_south_pj: float = Field(gt=0, le=MAX_FIGURE)
 
 
 class FloatRange(_Strict):
     """An inclusive range ``min..max`` of a measured or estimated figure."""
 
-    min: float = Field(gt=0)
-    max: float = Field(gt=0)
+    min: float = Field(gt=0, le=MAX_FIGURE)
+    max: float = Field(gt=0, le=MAX_FIGURE)
 
     @model_validator(mode="after")
     def _ordered(self) -> FloatRange:
@@ -122,12 +145,12 @@ class TimingFigures(_Strict):
     ``barrier_sync_ns`` is the time-step barrier synchronization, given as a range (min..max).
     """
 
-    synaptic_op_ns: float = Field(gt=0)
-    neuron_update_active_ns: float = Field(gt=0)
-    neuron_update_inactive_ns: float = Field(gt=0)
-    spike_within_tile_ns: float = Field(gt=0)
-    hop_east_west_ns: float = Field(gt=0)
-    hop_north_south_ns: float = Field(gt=0)
+    synaptic_op_ns: float = Field(gt=0, le=MAX_FIGURE)
+    neuron_update_active_ns: float = Field(gt=0, le=MAX_FIGURE)
+    neuron_update_inactive_ns: float = Field(gt=0, le=MAX_FIGURE)
+    spike_within_tile_ns: float = Field(gt=0, le=MAX_FIGURE)
+    hop_east_west_ns: float = Field(gt=0, le=MAX_FIGURE)
+    hop_north_south_ns: float = Field(gt=0, le=MAX_FIGURE)
     barrier_sync_ns: FloatRange
 
 
@@ -135,9 +158,9 @@ class Chip(_Strict):
     """One chip: its core count, mesh layout, core limits, registers, energies and times."""
 
     name: str
-    cores_per_chip: int = Field(gt=0)
-    embedded_x86_cores: int = Field(ge=0)
-    cores_per_tile: int = Field(gt=0)
+    cores_per_chip: int = Field(gt=0, le=1 << 12)
+    embedded_x86_cores: int = Field(gt=0, le=64)
+    cores_per_tile: int = Field(gt=0, le=64)
     tile_grid: Grid
     core: CoreLimits
     registers: Registers
@@ -157,10 +180,10 @@ class Chip(_Strict):
 class MeasuredFigures(_Strict):
     """Figures measured on real hardware, shown next to estimates for context."""
 
-    idle_power_mw: float = Field(gt=0)
-    dynamic_power_mw: float = Field(gt=0)
-    inferences_per_s: float = Field(gt=0)
-    energy_per_inference_mj: float = Field(gt=0)
+    idle_power_mw: float = Field(gt=0, le=MAX_FIGURE)
+    dynamic_power_mw: float = Field(gt=0, le=MAX_FIGURE)
+    inferences_per_s: float = Field(gt=0, le=MAX_FIGURE)
+    energy_per_inference_mj: float = Field(gt=0, le=MAX_FIGURE)
 
 
 class Target(_Strict):
@@ -168,7 +191,7 @@ class Target(_Strict):
 
     name: str
     chip: Chip
-    n_chips: int = Field(gt=0)
+    n_chips: int = Field(gt=0, le=1 << 12)
     chip_grid: Grid
     measured: MeasuredFigures | None = None
 

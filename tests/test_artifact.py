@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from build_fixtures import tiny_placement, tiny_qgraph, tiny_tables
+from fuzz_helpers import rehash
 from snncompiler import artifact
 from snncompiler.artifact import io as artifact_io
 from snncompiler.artifact import load, write_build
@@ -187,19 +188,10 @@ def test_not_a_build(tmp_path):
     _manifest_error(tmp_path, "has no manifest.json")
 
 
-def _rehash(build: Path, name: str) -> None:
-    """Make the manifest agree with a rewritten file, as a careful forger would."""
-    path = build / "manifest.json"
-    data = json.loads(path.read_text())
-    data["files"][name] = {"sha256": hashlib.sha256((build / name).read_bytes()).hexdigest(),
-                           "size": (build / name).stat().st_size}
-    path.write_text(json.dumps(data))
-
-
 def test_a_pickled_array_is_never_unpickled(build):
     name = "cores/synapses_offset_start.npy"
     np.save(build / name, np.array([object()], dtype=object), allow_pickle=True)
-    _rehash(build, name)
+    rehash(build, name)
     _manifest_error(build, r"synapses_offset_start\.npy is not a valid \.npy array")
 
 
@@ -209,7 +201,7 @@ def test_a_table_whose_values_exceed_its_declared_type_is_refused(build):
     values = np.load(build / name).astype(np.int16)
     values[0] = 300
     np.save(build / name, values)
-    _rehash(build, name)
+    rehash(build, name)
     _manifest_error(build, r"input_axons_base\.npy: stored as int16, the manifest declares uint8")
 
 

@@ -160,8 +160,10 @@ def test_cli_writes_sets_manifest_labels_and_png(tmp_path, capsys):
 
 
 def test_cli_refuses_a_non_positive_count(tmp_path, capsys):
-    assert main(["dataset", "synth", "-o", str(tmp_path), "--n", "0"]) == 2
-    assert "--n 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:  # refused by argparse, before any work
+        main(["dataset", "synth", "-o", str(tmp_path), "--n", "0"])
+    assert exit_info.value.code == 2
+    assert "argument --n: 0 is outside [1, 100000]" in capsys.readouterr().err
 
 
 # --- training ------------------------------------------------------------------------------
@@ -242,12 +244,11 @@ def test_training_with_kep_scores_validation_on_both_inputs(tiny_set):
 
 
 def test_train_cli_refuses_a_kep_fraction_above_one(tmp_path, capsys):
-    data = tmp_path / "data"
-    assert main(["dataset", "synth", "-o", str(data), "--n", "2", "--sets", TRAIN_SET]) == 0
-    capsys.readouterr()
-    assert main(["train", "--data", str(data), "--window", "30", "-o", str(tmp_path / "m.pt"),
-                 "--kep-fraction", "2"]) == 2
-    assert "kep_fraction=2.0 must be in [0, 1]" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:  # refused by argparse, before any work
+        main(["train", "--data", str(tmp_path), "--window", "30", "-o", str(tmp_path / "m.pt"),
+              "--kep-fraction", "2"])
+    assert exit_info.value.code == 2
+    assert "argument --kep-fraction: 2 is outside [0, 1]" in capsys.readouterr().err
     assert not (tmp_path / "m.pt").exists()
 
 

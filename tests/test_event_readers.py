@@ -177,7 +177,7 @@ def test_own_formats_round_trip_and_truncation(tmp_path, suffix, writer):
 
 def test_npz_with_pickled_objects_or_missing_keys_is_refused(tmp_path):
     np.savez(tmp_path / "obj.npz", t=np.array([{"evil": 1}], dtype=object))
-    with pytest.raises(EventFormatError, match="not a readable npz"):
+    with pytest.raises(EventFormatError, match=r"obj\.npz\[t\] .* never unpickled"):
         read_events(tmp_path / "obj.npz")
     np.savez(tmp_path / "keys.npz", t=np.zeros(3))
     with pytest.raises(EventFormatError, match="missing x, y, p, width, height"):
@@ -214,7 +214,7 @@ def test_unknown_suffix_and_missing_file(tmp_path):
     (tmp_path / "ev.bin").write_bytes(b"x")
     with pytest.raises(EventFormatError, match="cannot tell the event format"):
         read_events(tmp_path / "ev.bin")
-    with pytest.raises(EventFormatError, match="no such file"):
+    with pytest.raises(EventFormatError, match="missing.aedat4 does not exist"):
         read_events(tmp_path / "missing.aedat4")
 
 

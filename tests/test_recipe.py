@@ -97,7 +97,7 @@ def test_bad_flag_value_says_it_came_from_the_command_line(tmp_path):
 
 
 def test_unreadable_and_non_mapping_recipes(tmp_path):
-    with pytest.raises(ConfigError, match="cannot read recipe"):
+    with pytest.raises(ConfigError, match=r"recipe .*absent\.yaml does not exist"):
         resolve_recipe(tmp_path / "absent.yaml", {})
     with pytest.raises(ConfigError, match="must hold a mapping"):
         resolve_recipe(_write(tmp_path, "- a\n- b\n"), {})

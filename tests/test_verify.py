@@ -63,12 +63,12 @@ def test_one_changed_weight_is_caught_with_its_place(tmp_path, target, capsys):
     old = int(good.cores[0].synapses.weight[0])
     bad = with_weight(good, 0, 0, -254 if old > 0 else 254)
     build = write(tmp_path / "bad", target, bad)
-    assert main(["verify", str(build), "--samples", "6", "--rate", "0.4"]) == 1
+    assert main(["verify", str(build), "--samples", "6", "--rate", "0.4"]) == 3
     out = capsys.readouterr().out
     assert "MISMATCH: first divergence at step" in out
     # The changed synapse feeds a conv compartment on chip 0, core 0 (the fixture's layout).
     assert "layer conv" in out and "(chip 0, core 0, compartment" in out
-    assert main(["verify", str(build), "--samples", "6", "--rate", "0.4", "--format", "json"]) == 1
+    assert main(["verify", str(build), "--samples", "6", "--rate", "0.4", "--format", "json"]) == 3
     divergence = json.loads(capsys.readouterr().out)["divergence"]
     offset = int(good.cores[0].synapses.offset[0])
     assert divergence["layer"] == "conv" and divergence["neuron"] == offset

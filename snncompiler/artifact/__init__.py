@@ -47,27 +47,29 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from snncompiler import __version__
 from snncompiler.artifact.placement_doc import placement_problems
 from snncompiler.artifact.format import SCHEMA_VERSION, FileEntry, Manifest, PlacementDoc, TargetRecord
 from snncompiler.artifact.io import (
-    MANIFEST_NAME, DirectoryReader, DirectoryWriter, encode_json, fingerprint, parse_json,
-    write_atomically)
+    MANIFEST_NAME, DirectoryReader, DirectoryWriter, check_destination, encode_json, fingerprint,
+    parse_json, write_atomically)
 from snncompiler.artifact.qgraph_io import read_qgraph, write_qgraph
 from snncompiler.artifact.tables_io import read_tables, write_tables
 from snncompiler.errors import ArtifactError, ConfigError, TargetError
 from snncompiler.ir.qgraph import QuantizedGraph
 from snncompiler.recipe import Recipe
+from snncompiler.safe_files import read_input_bytes, write_file_atomically
 from snncompiler.schema import read_yaml_mapping
 from snncompiler.ir.tables import Tables
-from snncompiler.passes.table_checks import table_problems
+from snncompiler.passes.table_checks import qgraph_register_problems, register_problems, table_problems
 from snncompiler.target import Target, resolve_target_path
 
 TARGET_NAME = "target.json"
 PLACEMENT_NAME = "placement.json"
 REPORT_NAME = "report.html"
+#: Largest manifest read (bytes): it lists files, it holds none.
+MAX_MANIFEST_BYTES = 1 << 24
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,27 +143,34 @@ def _read_manifest(root: Path) -> Manifest:
     path = root / MANIFEST_NAME
     if not root.is_dir():
         raise ArtifactError(f"build directory {root} does not exist", ["run snnc compile first"])
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise ArtifactError(f"{root} is not a build directory: it has no {MANIFEST_NAME}",
                             ["give the folder snnc compile -o wrote"])
-    version = _peek_schema_version(path)
+    data = read_input_bytes(path, "build manifest", ArtifactError, single_link=True,
+                            max_bytes=MAX_MANIFEST_BYTES)
+    try:
+        version = json.loads(data).get("schema_version") if data.strip().startswith(b"{") else None
+    except (ValueError, RecursionError):
+        raise ArtifactError(f"{path} is not valid JSON (truncated, or nested too deeply)",
+                            ["rebuild it with snnc compile"]) from None
     if isinstance(version, int) and version < SCHEMA_VERSION:
         raise ArtifactError(f"{path}: schema version {version} is an older build format (int64 "
                             f"arrays); this snnc {__version__} reads version {SCHEMA_VERSION}",
                             [f"recompile it: snnc compile ... -o {root}"])
     if version != SCHEMA_VERSION:
-        raise ArtifactError(f"{path}: schema version {version!r}, this snnc {__version__} reads "
+        found = "no schema_version" if version is None else f"schema version {version!r}"
+        raise ArtifactError(f"{path}: {found}, this snnc {__version__} reads "
                             f"version {SCHEMA_VERSION}", ["rebuild it with this snnc compile"])
-    return parse_json(path, Manifest)
+    return parse_json(path, Manifest, max_bytes=MAX_MANIFEST_BYTES)
 
 
-def _peek_schema_version(path: Path) -> Any:
-    """The manifest's ``schema_version`` before the rest is validated (None if unreadable)."""
-    try:
-        data = json.loads(path.read_bytes())
-    except (ValueError, OSError):
-        return None
-    return data.get("schema_version") if isinstance(data, dict) else None
+def _record_problems(manifest: Manifest, target: Target, tables: Tables) -> list[str]:
+    """The manifest, target.json and tables.json must name one target."""
+    names = {"manifest.json target.name": manifest.target.name, "target.json name": target.name,
+             "tables.json target_name": tables.target_name}
+    if len(set(names.values())) == 1:
+        return []
+    return ["the target names disagree: " + ", ".join(f"{k} {v!r}" for k, v in names.items())]
 
 
 def load(path: str | Path) -> Build:
@@ -175,7 +184,10 @@ def load(path: str | Path) -> Build:
     qgraph = read_qgraph(reader, weight_step)
     placement = reader.read_json(PLACEMENT_NAME, PlacementDoc)
     tables = read_tables(reader, weight_step)
-    problems = table_problems(tables, target) or placement_problems(placement, tables)
+    problems = (_record_problems(manifest, target, tables)
+                or table_problems(tables, target) + register_problems(tables, target)
+                + qgraph_register_problems(qgraph, target)
+                or placement_problems(placement, tables))
     if problems:
         raise ArtifactError(f"build {root} fails its index checks against {target.name}", problems)
     return Build(path=root, manifest=manifest, target=target, qgraph=qgraph,
@@ -208,12 +220,9 @@ def write_failure_report(dir_or_path: str | Path, placement: PlacementDoc, repor
         The ``report.html`` written, for the error message to name.
     """
     folder = Path(dir_or_path)
-    folder.mkdir(parents=True, exist_ok=True)
     for name, data in ((PLACEMENT_NAME, encode_json(placement)),
                        (REPORT_NAME, report_html.encode())):
-        staged = folder / f".{name}.tmp"
-        staged.write_bytes(data)
-        os.replace(staged, folder / name)
+        write_file_atomically(folder / name, "the placement report", lambda handle: handle.write(data))
     return folder / REPORT_NAME
 
 

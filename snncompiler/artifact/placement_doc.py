@@ -57,7 +57,8 @@ def placement_doc(partitioning: Partitioning | None, target: Target,
         The target compiled for (chip and core counts).
     locations
         ``(chip, core)`` of every virtual core, in ``partitioning.cores`` order; None when the
-        place stage failed (see module docstring).
+        place stage failed (see module docstring). Cores a failed placement left unplaced
+        (``-1``) are shown on virtual chips after the board's.
     error
         The error message of a failed compile; the document's status is then ``failed``.
     """
@@ -68,7 +69,9 @@ def placement_doc(partitioning: Partitioning | None, target: Target,
                             cores_used=0, lower_bound_cores=0, lower_bound_resource="unknown",
                             pieces=(), cores=(), layers=())
     where = np.asarray(default_locations(partitioning.n_cores, cores_per_chip)
-                       if locations is None else locations, dtype=np.int64).reshape(-1, 2)
+                       if locations is None else locations, dtype=np.int64).reshape(-1, 2).copy()
+    unplaced = np.flatnonzero((where < 0).any(axis=1))  # cores a failed place stage left out
+    where[unplaced] = default_locations(unplaced.size, cores_per_chip) + [target.n_chips, 0]
     kind = {layer.name: layer.kind for layer in partitioning.layers}
     pieces, cores = [], []
     for core, (chip_id, core_id) in zip(partitioning.cores, where.tolist()):

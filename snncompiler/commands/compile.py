@@ -6,9 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from snncompiler.commands import add_format_option, add_model_options, model_overrides, print_json
+from snncompiler.commands import (add_format_option, add_model_options, bounded, count, model_overrides,
+                                  print_json)
 from snncompiler.pipeline import STAGES, compile_recipe
-from snncompiler.recipe import Recipe, resolve_recipe
+from snncompiler.recipe import MAX_STEPS, Recipe, resolve_recipe
 from snncompiler.report.quantization import format_quantization_report, quantization_rows
 
 
@@ -21,8 +22,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--target", help="target name (see `snnc targets`) or board YAML path")
     parser.add_argument("-o", "--output", help="build directory to write (default: the recipe's "
                                                "output, else build/<model>-<target>)")
-    parser.add_argument("--steps", type=int, help="input time steps of one run")
-    parser.add_argument("--weight-exponent", type=int, help="wgtExp of every layer (default 0)")
+    parser.add_argument("--steps", type=count(MAX_STEPS), help="input time steps of one run")
+    parser.add_argument("--weight-exponent", type=bounded(int, -64, 64), help="wgtExp of every layer (default 0)")
     add_model_options(parser)
     parser.add_argument("--until", choices=STAGES, default=STAGES[-1],
                         help="stop after this stage and print its report")

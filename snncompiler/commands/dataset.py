@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from snncompiler.commands import add_format_option, print_json
+from snncompiler.commands import SEED, add_format_option, count, print_json
 from snncompiler.dodging.dataset import (DEFAULT_N_PER_SET, LABEL_NAMES, SET_NAMES, load_set,
                                          synthesize_dataset)
-from snncompiler.errors import ConfigError
 from snncompiler.events.encode import event_frame
 from snncompiler.events.synthetic import SCENARIOS
+from snncompiler.safe_files import check_output_dir
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -21,12 +21,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     synth = sub.add_parser("synth", help="render the nine sets of Table 1 with the synthetic "
                                          "event camera")
     synth.add_argument("-o", "--output", required=True, type=Path, help="output directory")
-    synth.add_argument("--n", type=int, default=DEFAULT_N_PER_SET,
+    synth.add_argument("--n", type=count(100_000), default=DEFAULT_N_PER_SET,
                        help=f"samples per set (default {DEFAULT_N_PER_SET})")
-    synth.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    synth.add_argument("--seed", type=SEED, default=0, help="random seed (default 0)")
     synth.add_argument("--sets", nargs="+", choices=SET_NAMES, default=list(SET_NAMES),
                        metavar="SET", help="only these sets (default: all nine)")
-    synth.add_argument("--jobs", type=int, default=1,
+    synth.add_argument("--jobs", type=count(64), default=1,
                        help="worker processes (default 1; the files are the same for any value)")
     synth.add_argument("--scenario", choices=SCENARIOS, default=SCENARIOS[0],
                        help="crossing: the object moves across the view while it approaches "
@@ -38,8 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.n < 1:
-        raise ConfigError(f"--n {args.n}: a set needs at least one sample")
+    check_output_dir(args.output, "the data set")  # before any work
     manifest = synthesize_dataset(args.output, args.n, args.seed, tuple(args.sets),
                                   jobs=args.jobs, scenario=args.scenario)
     if args.png:

@@ -13,10 +13,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from snncompiler.commands import add_format_option, print_json
+from snncompiler.commands import SEED, add_format_option, count, print_json
 from snncompiler.dodging.actions import decode_action, desired_counts
 from snncompiler.dodging.dataset import synthesize_set
 from snncompiler.dodging.evaluate import compile_dodgenet, evaluate_set, shipped_weights
+from snncompiler.safe_files import check_output_dir
 
 DEMO_SETS = ("ball_indoor_normal", "human_indoor_normal")
 WINDOW_MS = 100
@@ -25,14 +26,15 @@ WINDOW_MS = 100
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("demo")
     parser.add_argument("-o", "--output", default="build/demo", help="work folder (default build/demo)")
-    parser.add_argument("--n", type=int, default=16, help="samples per set (default 16)")
+    parser.add_argument("--n", type=count(10_000), default=16, help="samples per set (default 16)")
     parser.add_argument("--target", default="kapoho-bay")
-    parser.add_argument("--seed", type=int, default=1, help="test-set seed (training used 0)")
+    parser.add_argument("--seed", type=SEED, default=1, help="test-set seed (training used 0)")
     add_format_option(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_dir(args.output, "the demo's work folder")  # before any work
     progress = lambda message: print(message, file=sys.stderr)  # noqa: E731
     weights = shipped_weights(WINDOW_MS)
     compiled = compile_dodgenet(weights, args.target, Path(args.output) / "build", progress)

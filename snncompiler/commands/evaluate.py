@@ -7,13 +7,14 @@ import json
 import sys
 from pathlib import Path
 
-from snncompiler.commands import add_format_option, print_json
+from snncompiler.commands import SEED, add_format_option, count, print_json
 from snncompiler.dodging.dataset import SET_NAMES, TRAIN_SET, load_set, synthesize_set
 from snncompiler.dodging.evaluate import (EvalTask, compile_dodgenet, evaluate_tasks,
                                           shipped_weights, window_set)
 from snncompiler.dodging.shortcut import fit_position_classifier
 from snncompiler.errors import ConfigError
 from snncompiler.dodging.figures import plot_results, result_table
+from snncompiler.safe_files import check_output_dir
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -24,19 +25,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             "set it scores above 60% on leaks position).")
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--data", help="a data set folder written by `snnc dataset synth`")
-    source.add_argument("--synth", type=int, metavar="N",
+    source.add_argument("--synth", type=count(100_000), metavar="N",
                         help="render N samples per set instead (seeded, not written)")
     parser.add_argument("--sets", nargs="+", default=list(SET_NAMES[1:]), choices=SET_NAMES,
                         help="which sets (default: the eight test sets)")
-    parser.add_argument("--n", type=int, help="use the first N samples of each set")
-    parser.add_argument("--windows", nargs="+", type=int, default=[30, 50, 100], help="windows W in ms")
+    parser.add_argument("--n", type=count(100_000), help="use the first N samples of each set")
+    parser.add_argument("--windows", nargs="+", type=count(10_000), default=[30, 50, 100], help="windows W in ms")
     parser.add_argument("--kep", choices=("both", "on", "off"), default="both")
     parser.add_argument("--weights", help="trained weights (default: models/dodgenet_w<W>.pt, "
                                           "else models/dodgenet.pt)")
     parser.add_argument("--target", default="kapoho-bay")
     parser.add_argument("--no-float", action="store_true", help="skip the float model's figures")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--jobs", type=int, default=1,
+    parser.add_argument("--seed", type=SEED, default=0)
+    parser.add_argument("--jobs", type=count(64), default=1,
                         help="worker processes (default 1; the results are the same for any value)")
     parser.add_argument("-o", "--output", required=True, help="folder for builds, table, plot, JSON")
     add_format_option(parser)
@@ -44,9 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"output {out} is a file, not a folder")
+    out = check_output_dir(args.output, "the evaluation")
     out.mkdir(parents=True, exist_ok=True)
     kep_modes = {"both": (False, True), "on": (True,), "off": (False,)}[args.kep]
     progress = lambda message: print(message, file=sys.stderr)  # noqa: E731

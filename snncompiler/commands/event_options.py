@@ -7,6 +7,9 @@ import argparse
 from snncompiler.events.readers import FORMATS, TEXT_COLUMNS, read_events
 from snncompiler.events.types import EventStream
 
+#: Widest sensor side accepted (event coordinates are 16-bit).
+MAX_SENSOR_SIDE = 1 << 16
+
 
 def sensor_size(text: str) -> tuple[int, int]:
     """``WIDTHxHEIGHT`` (e.g. ``346x260``) as an argparse type."""
@@ -14,6 +17,8 @@ def sensor_size(text: str) -> tuple[int, int]:
         width, height = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT, e.g. 346x260") from None
+    if not (0 < width <= MAX_SENSOR_SIDE and 0 < height <= MAX_SENSOR_SIDE):
+        raise argparse.ArgumentTypeError(f"{text}: width and height must be 1..{MAX_SENSOR_SIDE}")
     return width, height
 
 

@@ -17,6 +17,7 @@ from snncompiler.commands import add_model_options, model_overrides
 from snncompiler.errors import ArtifactError
 from snncompiler.frontends.nir_import import DEFAULT_DT_S, DEFAULT_TARGET
 from snncompiler.recipe import Recipe, resolve_recipe
+from snncompiler.safe_files import check_output_file
 
 FORMATS = ("netx", "nir")
 
@@ -54,6 +55,7 @@ def _quantized(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_file(args.output, f"the {args.format} file")  # before any work
     if args.format == "netx":
         from snncompiler.export.netx import write_netx
         qgraph = _quantized(args)

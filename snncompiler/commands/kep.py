@@ -7,12 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from snncompiler.commands import add_format_option, print_json
+from snncompiler.commands import SEED, WINDOW_MS, add_format_option, bounded, count, print_json
 from snncompiler.commands.event_options import add_reader_options, read_from_args, sensor_size
 from snncompiler.events.kep import DEFAULT_RADIUS, DEFAULT_TRIES, extract_key_events
 from snncompiler.events.prepare import PAPER_SIZE, cut_windows, resize_events, validate_events
 from snncompiler.events.readers import write_events_npz
 from snncompiler.events.types import EventStream
+from snncompiler.safe_files import check_output_file, write_file_atomically
 
 #: At most this many raw events are drawn in the --png figure (a seeded subsample).
 _MAX_DRAWN = 20000
@@ -24,13 +25,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("-o", "--output", required=True, type=Path, help="output .npz")
     parser.add_argument("--size", type=sensor_size, default=PAPER_SIZE, metavar="WxH",
                         help="resize to this grid first (default 128x128, the paper's)")
-    parser.add_argument("--window-ms", type=float,
+    parser.add_argument("--window-ms", type=WINDOW_MS,
                         help="run KEP on each window of this length (default: whole file)")
-    parser.add_argument("--radius", type=float, default=DEFAULT_RADIUS,
+    parser.add_argument("--radius", type=bounded(float, 0.0, 100.0, low_open=True), default=DEFAULT_RADIUS,
                         help=f"main-stream radius, normalised units (default {DEFAULT_RADIUS})")
-    parser.add_argument("--tries", type=int, default=DEFAULT_TRIES,
+    parser.add_argument("--tries", type=count(10_000), default=DEFAULT_TRIES,
                         help=f"random subsets compared by KL (default {DEFAULT_TRIES})")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the subset draws")
+    parser.add_argument("--seed", type=SEED, default=0, help="seed of the subset draws")
     parser.add_argument("--png", type=Path, help="draw raw vs key events side by side")
     add_format_option(parser)
     parser.set_defaults(func=run)
@@ -64,11 +65,14 @@ def draw_key_events(raw: EventStream, key: EventStream, path: Path) -> None:
         ax.set(xlabel="x", ylabel="t (ms)", zlabel="y", title=title,
                xlim=(0, raw.width), zlim=(raw.height, 0))
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    write_file_atomically(path, "the plot", lambda handle: fig.savefig(handle, format="png", dpi=100))
     plt.close(fig)
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_file(args.output, "the key events file")  # before any work
+    if args.png:
+        check_output_file(args.png, "the plot")
     stream, _ = validate_events(read_from_args(args))
     stream = resize_events(stream, args.size)
     kept, reports = [], []

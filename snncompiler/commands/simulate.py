@@ -22,8 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from snncompiler.artifact import load
-from snncompiler.commands import add_format_option, print_json
+from snncompiler.commands import WINDOW_MS, add_format_option, print_json
 from snncompiler.dodging.actions import window_actions
+from snncompiler.safe_files import check_output_file, write_file_atomically
 from snncompiler.sim.compare import decide
 from snncompiler.sim.energy import estimate, format_estimate
 from snncompiler.sim.inputs import read_input, run_input
@@ -34,7 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("simulate")
     parser.add_argument("build", help="build directory written by snnc compile")
     parser.add_argument("--input", required=True, help="spike raster (.npy/.npz) or event file")
-    parser.add_argument("--window-ms", type=float,
+    parser.add_argument("--window-ms", type=WINDOW_MS,
                         help="cut an event recording into windows of this many ms, one sample each")
     parser.add_argument("--kep", action="store_true", help="keep only the key events of each window")
     parser.add_argument("--raster", help="draw a spike raster per layer to this PNG")
@@ -56,7 +57,7 @@ def draw_raster(run: ReferenceRun, path: str | Path, sample: int = 0) -> None:
     axes[-1, 0].set_xlabel("time step")
     fig.suptitle(f"spike raster, sample {sample}")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    write_file_atomically(path, "the raster plot", lambda handle: fig.savefig(handle, format="png", dpi=120))
     plt.close(fig)
 
 
@@ -74,6 +75,8 @@ def summary(run: ReferenceRun, program: ReferenceProgram) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.raster:
+        check_output_file(args.raster, "the raster plot")  # before any work
     build = load(args.build)
     program = load_program(build.tables, build.target)
     spikes, from_events = read_input(args.input, build, args.window_ms, args.kep)

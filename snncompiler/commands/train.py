@@ -7,7 +7,7 @@ import argparse
 import json
 from pathlib import Path
 
-from snncompiler.commands import add_format_option, print_json
+from snncompiler.commands import FRACTION, SEED, add_format_option, bounded, count, print_json
 from snncompiler.dodging.dataset import TRAIN_SET, load_set
 from snncompiler.dodging.actions import DESIRED_COUNTS
 from snncompiler.dodging.schemes import SCHEMES, is_spiking, load_dodgenet_module, train_scheme
@@ -17,6 +17,7 @@ from snncompiler.events.prepare import DEFAULT_STEP_US
 from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.frontends.checkpoint import write_checkpoint
 from snncompiler.frontends.sequential import describe_module
+from snncompiler.safe_files import check_output_file, write_file_atomically
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -38,21 +39,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="time window W in ms (default 100)")
     parser.add_argument("-o", "--output", required=True, type=Path,
                         help="where to write the trained self-describing checkpoint (.pt)")
-    parser.add_argument("--epochs", type=int, default=TrainConfig.epochs,
+    parser.add_argument("--epochs", type=count(100_000), default=TrainConfig.epochs,
                         help=f"passes over the training samples (default {TrainConfig.epochs})")
-    parser.add_argument("--batch", type=int, default=TrainConfig.batch,
+    parser.add_argument("--batch", type=count(1 << 16), default=TrainConfig.batch,
                         help=f"samples per step (default {TrainConfig.batch})")
-    parser.add_argument("--lr", type=float, default=TrainConfig.lr,
+    parser.add_argument("--lr", type=bounded(float, 0.0, 10.0, low_open=True), default=TrainConfig.lr,
                         help=f"Adam learning rate (default {TrainConfig.lr})")
-    parser.add_argument("--seed", type=int, default=TrainConfig.seed,
+    parser.add_argument("--seed", type=SEED, default=TrainConfig.seed,
                         help="seed of the weights, the split and the batch order (default 0)")
-    parser.add_argument("--n-train", type=int, default=None,
+    parser.add_argument("--n-train", type=count(1 << 24), default=None,
                         help="use only the first N training samples")
-    parser.add_argument("--kep-fraction", type=float, default=TrainConfig.kep_fraction,
+    parser.add_argument("--kep-fraction", type=FRACTION, default=TrainConfig.kep_fraction,
                         help="probability that a training sample's window is replaced by its "
                              "key events (KEP, as deployed), drawn per epoch and sample "
                              "(default 0: raw windows only)")
-    parser.add_argument("--threads", type=int, default=None,
+    parser.add_argument("--threads", type=count(1024), default=None,
                         help="torch CPU threads (default: torch's choice; 1 is fastest on a "
                              "machine shared with other jobs)")
     parser.add_argument("--checkpoint-dir", type=Path, default=None,
@@ -67,10 +68,11 @@ def run(args: argparse.Namespace) -> int:
     config = TrainConfig(window_ms=args.window, epochs=args.epochs, batch=args.batch,
                          lr=args.lr, seed=args.seed, n_train=args.n_train,
                          kep_fraction=args.kep_fraction)
+    summary_path = args.output.with_suffix(".json")
+    for path in (args.output, summary_path):  # before any work
+        check_output_file(path, "the training output")
     samples = load_set(args.data, TRAIN_SET)
     if args.threads is not None:
-        if args.threads < 1:
-            raise ConfigError(f"--threads {args.threads} must be at least 1")
         torch.set_num_threads(args.threads)
     save = torch.save
     if is_spiking(args.scheme):
@@ -88,8 +90,8 @@ def run(args: argparse.Namespace) -> int:
     save(result.best_state, args.output)
     summary = result.as_dict() | {"scheme": args.scheme, "output": str(args.output),
                                   "checkpoints": str(checkpoints), "data": str(args.data)}
-    args.output.with_suffix(".json").write_text(json.dumps(summary, indent=2, sort_keys=True)
-                                                + "\n")
+    text = json.dumps(summary, indent=2, sort_keys=True) + "\n"
+    write_file_atomically(summary_path, "the training summary", lambda handle: handle.write(text.encode()))
     if args.format == "json":
         print_json(summary)
         return 0

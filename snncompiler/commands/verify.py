@@ -7,7 +7,7 @@ they must agree at every step, layer and neuron. With ``--model``, the float mod
 as it is (its agreement is reported, not required: plain float arithmetic is not the chip's)
 and as its chip-equivalent float64 copy (which must spike exactly like the quantized network).
 
-Exit codes: 0 all agree; 1 a mismatch (the first divergence is printed: step, layer,
+Exit codes: 0 all agree; 3 a mismatch (the first divergence is printed: step, layer,
 neuron and its chip/core/compartment); 2 a user error (bad build, input or option).
 """
 
@@ -18,24 +18,30 @@ import argparse
 import numpy as np
 
 from snncompiler.artifact import Build, load
-from snncompiler.commands import add_format_option, print_json
+from snncompiler.commands import PROBABILITY, SEED, add_format_option, count, print_json
 from snncompiler.errors import ConfigError
 from snncompiler.sim.compare import agreement
 from snncompiler.sim.inputs import check_tables_run, random_inputs, read_input
 from snncompiler.sim.reference import load_program
 
-EXIT_OK, EXIT_MISMATCH = 0, 1
+#: Exit statuses: 0 agree, 3 a mismatch (2 is a user error, 1 an internal bug: see cli.py).
+EXIT_OK, EXIT_MISMATCH = 0, 3
+#: Most random input samples one verify runs.
+MAX_SAMPLES = 1024
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("verify")
+    parser = subparsers.add_parser(
+        "verify", description="Run the same inputs through the build's tables and its quantized network.",
+        epilog="exit status: 0 the tables agree bit for bit; 3 a mismatch (the first divergence "
+               "is printed); 2 a user error (bad build, input or option); 1 an internal bug")
     parser.add_argument("build", help="build directory written by snnc compile")
     parser.add_argument("--model", help="the float model (.py definition) to compare as well")
     parser.add_argument("--weights", help="state_dict checkpoint for a .py model definition")
     parser.add_argument("--input", help="spike raster or event file (default: random inputs)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random inputs")
-    parser.add_argument("--samples", type=int, default=4, help="random input samples")
-    parser.add_argument("--rate", type=float, default=0.05, help="random input spike probability")
+    parser.add_argument("--seed", type=SEED, default=0, help="seed of the random inputs")
+    parser.add_argument("--samples", type=count(MAX_SAMPLES), default=4, help="random input samples")
+    parser.add_argument("--rate", type=PROBABILITY, default=0.05, help="random input spike probability")
     add_format_option(parser)
     parser.set_defaults(func=run)
 

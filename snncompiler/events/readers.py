@@ -31,7 +31,6 @@ the file and the fix.
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +38,7 @@ import numpy as np
 from snncompiler.errors import EventFormatError
 from snncompiler.events.evt3 import decode_evt3
 from snncompiler.events.types import EVENT_DTYPE, EventStream, make_events
+from snncompiler.safe_files import check_hdf5_sizes, check_input, load_npz, write_file_atomically
 
 #: Version written into our npz/HDF5 files.
 FORMAT_VERSION = 1
@@ -46,6 +46,14 @@ FORMATS = ("aedat4", "bag", "text", "npz", "hdf5")
 SUFFIX_FORMATS = {".aedat4": "aedat4", ".bag": "bag", ".txt": "text", ".csv": "text",
                   ".npz": "npz", ".h5": "hdf5", ".hdf5": "hdf5"}
 TEXT_COLUMNS = ("txyp", "xypt")
+#: Text files are parsed this many lines at a time (memory follows the events, not the text).
+_TEXT_CHUNK_LINES = 1 << 16
+#: Longest line of a text event file, in characters (four numbers and separators).
+_MAX_TEXT_LINE = 256
+#: Most events one recording may hold (16 bytes each once decoded).
+MAX_EVENTS = 1 << 26
+#: Latest event time accepted, in microseconds (about 146 years: far from int64 overflow).
+MAX_TIME_US = 2.0 ** 62 / 1000
 DVS_EVENT_ARRAY = "dvs_msgs/msg/EventArray"
 EVENT_PACKET = "event_camera_msgs/msg/EventPacket"
 #: One ``dvs_msgs/Event`` in a ROS1 record: 13 packed little-endian bytes.
@@ -72,9 +80,7 @@ def read_events(path: str | Path, *, format: str | None = None, topic: str | Non
     sensor_size
         ``(width, height)``; required for text files, checked against the file otherwise.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise EventFormatError(f"{path}: no such file")
+    path = check_input(path, "event file", EventFormatError)
     fmt = format or SUFFIX_FORMATS.get(path.suffix.lower())
     if fmt not in FORMATS:
         raise EventFormatError(
@@ -108,7 +114,12 @@ def read_aedat4(path: str | Path) -> EventStream:
         sizes = [(s["width"], s["height"]) for s in streams.values() if s["type"] == "events"]
         if not sizes:
             raise EventFormatError(f"{path}: the AEDAT 4 file holds no event stream")
-        chunks = [packet["events"] for packet in decoder if "events" in packet]
+        chunks, n_events = [], 0
+        for packet in decoder:
+            if "events" in packet:
+                chunks.append(packet["events"])
+                n_events += len(packet["events"])
+                _check_event_count(path, n_events)
     except RuntimeError as exc:  # the decoder's error for bad or short files
         raise EventFormatError(f"{path}: not a readable AEDAT 4 file ({exc})",
                                ["the file may be truncated or of another format"]) from exc
@@ -128,14 +139,25 @@ def read_bag(path: str | Path, *, topic: str | None = None) -> EventStream:
         with AnyReader([path]) as reader:
             connections = _event_connections(path, reader.connections, topic)
             records = [raw for _, _, raw in reader.messages(connections=connections)]
+        if connections[0].msgtype == DVS_EVENT_ARRAY:
+            events, width, height = _decode_dvs_records(path, records)
+        else:
+            events, width, height = _decode_packet_records(path, records)
+    except EventFormatError:
+        raise
     except AnyReaderError as exc:
         raise EventFormatError(f"{path}: not a readable ROS1 bag ({exc})",
                                ["the bag may be truncated or not a bag"]) from exc
-    if connections[0].msgtype == DVS_EVENT_ARRAY:
-        events, width, height = _decode_dvs_records(path, records)
-    else:
-        events, width, height = _decode_packet_records(path, records)
+    except Exception as exc:  # rosbags' ReaderError, UnicodeDecodeError, struct errors, ...
+        raise EventFormatError(f"{path}: a corrupt ROS1 bag ({type(exc).__name__}: {str(exc)[:200]})",
+                               ["the bag may be truncated or damaged"]) from None
     return EventStream(events, width, height, f"{path}:{connections[0].topic}")
+
+
+def _check_event_count(path: Path, n_events: int) -> None:
+    if n_events > MAX_EVENTS:
+        raise EventFormatError(f"{path}: more than {MAX_EVENTS:,} events",
+                               ["cut the recording into shorter files"])
 
 
 def _event_connections(path: Path, connections, topic: str | None) -> list:
@@ -177,6 +199,7 @@ def _decode_dvs_records(path: Path, records: list[bytes]) -> tuple[np.ndarray, i
                 ["the bag is corrupt"])
         sizes.add((int(width), int(height)))
         chunks.append(np.frombuffer(record, _DVS_EVENT_RAW, int(n), offset))
+        _check_event_count(path, sum(len(c) for c in chunks))
     if len(sizes) > 1:
         raise EventFormatError(f"{path}: EventArray messages disagree on the sensor size "
                                f"({sorted(sizes)})")
@@ -203,6 +226,9 @@ def _decode_packet_records(path: Path, records: list[bytes]) -> tuple[np.ndarray
             raise EventFormatError(f"{path}: an EventPacket message is malformed or big-endian")
         payloads.append(np.frombuffer(record, np.uint8, payload_end - end - 5, end + 5))
         sizes.add((int(width), int(height)))
+    if len(sizes) != 1:
+        raise EventFormatError(f"{path}: EventPacket messages give sensor sizes {sorted(sizes)}")
+    _check_event_count(path, sum(len(p) for p in payloads) // 2)
     if encodings != {"evt3"}:
         raise EventFormatError(f"{path}: EventPacket encoding {sorted(encodings)} is not "
                                "supported", ["only the evt3 encoding is decoded"])
@@ -223,32 +249,56 @@ def read_text(path: str | Path, *, columns: str | None,
         problems.append("sensor_size=(width, height) is required: a text file does not say it")
     if problems:
         raise EventFormatError(f"{path}: a text event file needs explicit options", problems)
-    try:
-        table = _load_table(path)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise EventFormatError(f"{path}: not a table of numbers ({exc})") from exc
-    if table.shape[1] != 4:
-        raise EventFormatError(f"{path}: expected 4 columns, found {table.shape[1]}")
+    table = _load_table(path)
     cols = dict(zip(columns, table.T))
-    t_us = np.rint(cols["t"] * 1e6) if columns == "txyp" else cols["t"]
     width, height = (int(v) for v in sensor_size)
-    problems = _text_problems(cols, t_us, columns, width, height)
+    problems = _text_problems(cols, columns, width, height)
     if problems:
         raise EventFormatError(f"{path}: the file does not read as {columns!r} columns of a "
                                f"{width}x{height} sensor", problems + [
                                    "check the columns option (txyp or xypt) and sensor_size"])
+    t_us = np.rint(cols["t"] * 1e6) if columns == "txyp" else cols["t"]
     events = make_events(t_us.astype(np.int64), cols["x"], cols["y"], cols["p"])
     return EventStream(events, width, height, str(path))
 
 
+def _text_rows(path: Path, handle) -> list[str]:
+    """Up to :data:`_TEXT_CHUNK_LINES` data lines (commas as spaces), [] at the end."""
+    rows = []
+    while len(rows) < _TEXT_CHUNK_LINES:
+        line = handle.readline(_MAX_TEXT_LINE + 1)
+        if not line:
+            break
+        if len(line) > _MAX_TEXT_LINE:
+            raise EventFormatError(f"{path}: a line is longer than {_MAX_TEXT_LINE} characters",
+                                   ["one event per line: four numbers"])
+        if line.strip() and not line.startswith("#"):
+            rows.append(line.replace(",", " "))
+    return rows
+
+
 def _load_table(path: Path) -> np.ndarray:
-    text = path.read_text(encoding="ascii", errors="strict").replace(",", " ")
-    rows = [line for line in text.splitlines() if line.strip() and not line.startswith("#")]
-    return np.array([r.split() for r in rows], dtype=np.float64).reshape(len(rows), -1)
+    """The file's numbers as ``[n, 4]`` float64, parsed in chunks of lines."""
+    chunks, n_rows = [], 0
+    try:
+        with path.open("r", encoding="ascii", errors="strict", newline="") as handle:
+            while rows := _text_rows(path, handle):
+                chunk = np.loadtxt(rows, dtype=np.float64, ndmin=2, comments="#")
+                if chunk.shape[1] != 4:
+                    raise EventFormatError(f"{path}: expected 4 columns, found {chunk.shape[1]}")
+                n_rows += len(chunk)
+                _check_event_count(path, n_rows)
+                chunks.append(chunk)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise EventFormatError(f"{path}: not a table of numbers ({str(exc)[:200]})") from None
+    return np.concatenate(chunks) if chunks else np.zeros((0, 4))
 
 
-def _text_problems(cols: dict, t_us: np.ndarray, columns: str, width: int,
-                   height: int) -> list[str]:
+def _text_problems(cols: dict, columns: str, width: int, height: int) -> list[str]:
+    bad_rows = ~np.isfinite(np.stack(list(cols.values()))).all(axis=0)
+    if bad_rows.any():
+        return [f"{int(bad_rows.sum())} lines hold nan or inf (first: line of event "
+                f"{int(np.flatnonzero(bad_rows)[0])})"]
     problems = []
     for name, limit in (("x", width), ("y", height)):
         values = cols[name]
@@ -260,8 +310,11 @@ def _text_problems(cols: dict, t_us: np.ndarray, columns: str, width: int,
     if bad_p.any():
         problems.append(f"column p: {int(bad_p.sum())} values not in {{0, 1}} "
                         f"(first: {cols['p'][bad_p][0]!r})")
+    t_us = cols["t"] * 1e6 if columns == "txyp" else cols["t"]
     if columns == "xypt" and (t_us != np.floor(t_us)).any():
         problems.append("column t: xypt times must be integer microseconds")
+    if np.any((t_us < 0) | (t_us > MAX_TIME_US)):
+        problems.append(f"column t: times must be 0..{MAX_TIME_US:.0f} microseconds")
     backwards = int((np.diff(t_us) < 0).sum())
     if backwards:
         problems.append(f"column t: time goes backwards {backwards} times")
@@ -269,39 +322,32 @@ def _text_problems(cols: dict, t_us: np.ndarray, columns: str, width: int,
 
 
 def write_events_npz(path: str | Path, stream: EventStream) -> Path:
-    """Write ``stream`` as an uncompressed npz (columns, sensor size, format version)."""
-    path = Path(path)
+    """Write ``stream`` as an uncompressed npz (columns, sensor size, format version), atomically
+    and exactly at ``path`` (no ``.npz`` is added)."""
     ev = stream.events
-    np.savez(path, t=ev["t"], x=ev["x"], y=ev["y"], p=ev["p"], width=stream.width,
-             height=stream.height, format_version=FORMAT_VERSION)
-    return path
+    return write_file_atomically(path, "the event file", lambda handle: np.savez(
+        handle, t=ev["t"], x=ev["x"], y=ev["y"], p=ev["p"], width=stream.width,
+        height=stream.height, format_version=FORMAT_VERSION))
 
 
 def read_npz(path: str | Path) -> EventStream:
     """Read a file written by :func:`write_events_npz` (``allow_pickle=False``)."""
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            columns = {key: data[key] for key in data.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise EventFormatError(f"{path}: not a readable npz event file ({exc})",
-                               ["the file may be truncated; write it with write_events_npz"]
-                               ) from exc
-    return _stream_from_columns(path, columns)
+    return _stream_from_columns(Path(path), load_npz(path, "event file", EventFormatError))
 
 
 def write_events_hdf5(path: str | Path, stream: EventStream) -> Path:
     """Write ``stream`` as HDF5: datasets ``events/{t,x,y,p}``, size and version attributes."""
     import h5py
 
-    path = Path(path)
-    with h5py.File(path, "w") as file:
-        group = file.create_group("events")
-        for name in EVENT_DTYPE.names:
-            group.create_dataset(name, data=stream.events[name])
-        file.attrs.update(width=stream.width, height=stream.height,
-                          format_version=FORMAT_VERSION)
-    return path
+    def write(handle) -> None:
+        with h5py.File(handle, "w") as file:
+            group = file.create_group("events")
+            for name in EVENT_DTYPE.names:
+                group.create_dataset(name, data=stream.events[name])
+            file.attrs.update(width=stream.width, height=stream.height,
+                              format_version=FORMAT_VERSION)
+
+    return write_file_atomically(path, "the event file", write)
 
 
 def read_hdf5(path: str | Path) -> EventStream:
@@ -309,6 +355,7 @@ def read_hdf5(path: str | Path) -> EventStream:
     import h5py
 
     path = Path(path)
+    check_hdf5_sizes(path, "HDF5 event file", EventFormatError)
     try:
         with h5py.File(path, "r") as file:
             columns = {name: file["events"][name][()] for name in EVENT_DTYPE.names
@@ -332,6 +379,8 @@ def _stream_from_columns(path: Path, columns: dict) -> EventStream:
         raise EventFormatError(f"{path}: event file format_version "
                                f"{int(columns['format_version'])}, this snnc reads "
                                f"{FORMAT_VERSION}")
+    if any(np.ndim(columns[name]) != 1 for name in EVENT_DTYPE.names):
+        raise EventFormatError(f"{path}: the event columns must be one-dimensional")
     lengths = {columns[name].shape for name in EVENT_DTYPE.names}
     if len(lengths) != 1:
         raise EventFormatError(f"{path}: the event columns differ in length ({sorted(lengths)})")

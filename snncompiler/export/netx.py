@@ -51,6 +51,7 @@ import numpy as np
 from snncompiler.errors import ExportError
 from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
 from snncompiler.quant import synaptic_weight
+from snncompiler.safe_files import write_file_atomically
 
 #: netx/hdf5.py: ``'bias_exp': 6`` for CUBA neurons.
 NETX_BIAS_EXP = 6
@@ -157,21 +158,23 @@ def write_netx(qgraph: QuantizedGraph, path) -> Path:
     problems = _problems(qgraph)
     if problems:
         raise ExportError("the network cannot be written for lava-dl netx exactly", problems)
-    path = Path(path)
-    with h5py.File(path, "w") as f:
-        layers = f.create_group("layer")
-        index = 0
-        entry = layers.create_group(str(index))
-        _type(entry, "input")
-        entry.create_dataset("shape", data=np.array(qgraph.input_shape, dtype=np.int64))
-        shape_of = {qgraph.input_name: tuple(qgraph.input_shape)}
-        for layer in qgraph.layers:
-            index += 1
-            if layer.kind == "dense" and len(shape_of[layer.source]) > 1:
-                flat = layers.create_group(str(index))
-                _type(flat, "flatten")
-                flat.create_dataset("shape", data=np.array([layer.n_inputs], dtype=np.int64))
+    shape_of = {qgraph.input_name: tuple(qgraph.input_shape)}
+
+    def write(handle) -> None:
+        with h5py.File(handle, "w") as f:
+            layers = f.create_group("layer")
+            index = 0
+            entry = layers.create_group(str(index))
+            _type(entry, "input")
+            entry.create_dataset("shape", data=np.array(qgraph.input_shape, dtype=np.int64))
+            for layer in qgraph.layers:
                 index += 1
-            _write_layer(layers.create_group(str(index)), layer)
-            shape_of[layer.name] = tuple(layer.out_shape)
-    return path
+                if layer.kind == "dense" and len(shape_of[layer.source]) > 1:
+                    flat = layers.create_group(str(index))
+                    _type(flat, "flatten")
+                    flat.create_dataset("shape", data=np.array([layer.n_inputs], dtype=np.int64))
+                    index += 1
+                _write_layer(layers.create_group(str(index)), layer)
+                shape_of[layer.name] = tuple(layer.out_shape)
+
+    return write_file_atomically(path, "the netx file", write)

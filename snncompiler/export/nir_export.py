@@ -33,6 +33,7 @@ from snncompiler.ir import graph as ir
 from snncompiler.errors import UnsupportedLayerError
 from snncompiler.frontends.nir_import import DEFAULT_DT_S
 from snncompiler.frontends.nir_neurons import REFRACTORY_KEY
+from snncompiler.safe_files import write_file_atomically
 
 
 def _full(value, shape: tuple[int, ...]) -> np.ndarray:
@@ -109,7 +110,7 @@ def graph_to_nir(graph: ir.Graph, *, dt_s: float = DEFAULT_DT_S) -> nir.NIRGraph
 
 
 def write_nir(graph: ir.Graph, path, *, dt_s: float = DEFAULT_DT_S) -> Path:
-    """Write ``graph`` to ``path`` with ``nir.write`` (see :func:`graph_to_nir`); returns the path."""
-    path = Path(path)
-    nir.write(path, graph_to_nir(graph, dt_s=dt_s))
-    return path
+    """Write ``graph`` to ``path`` with ``nir.write`` (see :func:`graph_to_nir`), atomically and
+    exactly at ``path``; returns the path."""
+    nir_graph = graph_to_nir(graph, dt_s=dt_s)
+    return write_file_atomically(path, "the NIR file", lambda handle: nir.write(handle, nir_graph))

@@ -23,7 +23,6 @@ bad parameter: named by dotted key), a state_dict that disagrees with its descri
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +35,7 @@ from snncompiler.errors import GraphError, ModelFormatError
 from snncompiler.frontends.model_files import LoadedModel, check_keys, keyed_for, load_state_dict, sha256_file
 from snncompiler.frontends.sequential import build_module, describe_module
 from snncompiler.frontends.torch_fx import trace
+from snncompiler.safe_files import write_file_atomically
 from snncompiler.schema import validate_model
 
 CHECKPOINT_FORMAT = "snnc-checkpoint"
@@ -110,14 +110,8 @@ def write_checkpoint(path: str | Path, architecture: Architecture,
     """
     path = Path(path)
     check_keys(state_dict, build_module(architecture), f"the state_dict does not fit the description of {path}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        torch.save(checkpoint_data(architecture, state_dict), partial)
-        os.replace(partial, path)
-    finally:
-        partial.unlink(missing_ok=True)
-    return path
+    data = checkpoint_data(architecture, state_dict)
+    return write_file_atomically(path, "the checkpoint", lambda handle: torch.save(data, handle))
 
 
 def save_checkpoint(path: str | Path, module: nn.Module, input_shape: tuple[int, ...],

@@ -41,7 +41,10 @@ from torch import nn
 from snncompiler.frontends.architecture import Architecture
 from snncompiler.ir import graph as ir
 from snncompiler.errors import ModelFormatError
+from snncompiler.frontends.model_checks import (call_user, check_checkpoint, check_tensors,
+                                                check_zip_records, checked_input_shape)
 from snncompiler.frontends.torch_fx import trace
+from snncompiler.safe_files import check_input
 
 HOW_TO_SAVE = ("save a self-describing checkpoint (an nn.Sequential of snncompiler.nn modules): "
                "snncompiler.frontends.save_checkpoint('model.pt', model, input_shape), or "
@@ -76,11 +79,7 @@ def sha256_file(path: Path) -> str:
 
 
 def _check_file(path: Path, what: str) -> Path:
-    if not path.exists():
-        raise ModelFormatError(f"{what} {path} does not exist")
-    if not path.is_file():
-        raise ModelFormatError(f"{what} {path} is not a file", ["give the path of a model file, not a folder"])
-    return path
+    return check_input(path, what, ModelFormatError)
 
 
 def _is_torchscript(path: Path) -> bool:
@@ -96,6 +95,7 @@ def read_torch_file(path: Path):
     ModelFormatError
         The file holds pickled Python objects or is not a torch file.
     """
+    check_checkpoint(path, HOW_TO_SAVE)  # zip records sized, bare pickles and junk told apart
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
@@ -123,12 +123,15 @@ def _state_dict_of(path: Path, data) -> dict[str, torch.Tensor]:
     """The state_dict in ``data`` (``torch.load`` of ``path``), or why it is none."""
     from snncompiler.frontends.checkpoint import is_checkpoint, parse_checkpoint  # it imports this module
     if is_checkpoint(data):
-        return parse_checkpoint(path, data).state_dict
+        state = parse_checkpoint(path, data).state_dict
+        check_tensors(path, state)
+        return state
     if isinstance(data, dict) and len(data) == 1 and next(iter(data)) in _STATE_DICT_WRAPPERS:
         data = next(iter(data.values()))
     if not isinstance(data, dict) or not all(isinstance(v, torch.Tensor) for v in data.values()):
         raise ModelFormatError(f"{path} is not a state_dict (a dict of tensor names to tensors)",
                                [f"it holds a {type(data).__name__}", f"fix: {HOW_TO_SAVE}"])
+    check_tensors(path, data)
     return data
 
 
@@ -181,7 +184,7 @@ def import_definition(path: Path):
     definition = importlib.util.module_from_spec(spec)
     try:
         spec.loader.exec_module(definition)
-    except Exception as exc:  # the user's code: any failure is a problem with their file
+    except (Exception, SystemExit) as exc:  # the user's code: any failure (even sys.exit) is theirs
         raise ModelFormatError(f"the model definition {path} fails to import",
                                [f"{type(exc).__name__}: {exc}"]) from exc
     finally:
@@ -194,11 +197,13 @@ def import_definition(path: Path):
 
 def _definition_input_shape(path: Path, definition, input_shape) -> tuple[int, ...]:
     if input_shape is not None:
-        return tuple(int(s) for s in input_shape)
+        return checked_input_shape(path, input_shape, "input_shape")
     if hasattr(definition, "INPUT_SHAPE"):
-        return tuple(int(s) for s in definition.INPUT_SHAPE)
+        return checked_input_shape(path, definition.INPUT_SHAPE, "INPUT_SHAPE")
     if callable(getattr(definition, "example_input", None)):
-        return tuple(definition.example_input().shape[2:])
+        example = call_user(path, "example_input()", definition.example_input)
+        shape = tuple(example.shape[2:]) if isinstance(example, torch.Tensor) and example.ndim > 2 else example
+        return checked_input_shape(path, shape, "example_input()[T, B, ...] shape")
     raise ModelFormatError(f"the input shape of {path} is unknown",
                            ["define INPUT_SHAPE (per sample, channels first) or example_input(), "
                             "or pass input_shape"])
@@ -208,7 +213,7 @@ def _load_definition(path: Path, weights: Path | None, input_shape) -> LoadedMod
     definition = import_definition(path)
     with torch.random.fork_rng():
         torch.manual_seed(0)  # a definition without weights builds the same network every time
-        module = definition.build()
+        module = call_user(path, "build()", definition.build)
     if not isinstance(module, nn.Module):
         raise ModelFormatError(f"build() in {path} returned a {type(module).__name__}, not a torch.nn.Module")
     digests = {str(path): sha256_file(path)}
@@ -223,7 +228,8 @@ def _load_definition(path: Path, weights: Path | None, input_shape) -> LoadedMod
         digests[str(weights)] = sha256_file(weights)
         source = f"model definition {path} with the state_dict {weights}"
     shape = _definition_input_shape(path, definition, input_shape)
-    return LoadedModel(trace(module, shape), module, shape, source, digests)
+    graph = call_user(path, "the module's forward (traced)", lambda: trace(module, shape))
+    return LoadedModel(graph, module, shape, source, digests)
 
 
 def _input_shape_of(graph: ir.Graph) -> tuple[int, ...]:
@@ -240,8 +246,9 @@ def _load_other(path: Path, input_shape, nir_options) -> LoadedModel:
         return LoadedModel(graph, None, _input_shape_of(graph), f"NIR graph {path}", digests)
     if zipfile.is_zipfile(path):
         from snncompiler.frontends.export_archive import is_export_archive, read_export_archive
+        check_zip_records(path)
         if is_export_archive(path):
-            graph = read_export_archive(path)
+            graph = call_user(path, "reading the torch.export archive", lambda: read_export_archive(path))
             suffix = "" if path.suffix == ".pt2" else f", read as one under the suffix {path.suffix or '(none)'}"
             return LoadedModel(graph, None, _input_shape_of(graph), f"torch.export archive {path}{suffix}", digests)
         if _is_torchscript(path):
@@ -285,11 +292,22 @@ def load_model(path, *, weights=None, input_shape=None, nir_options=None) -> Loa
     path = _check_file(Path(path), "model file")
     weights = None if weights is None else _check_file(Path(weights), "weights file")
     if path.suffix == ".py":
-        return _load_definition(path, weights, input_shape)
+        return _check_not_empty(path, _load_definition(path, weights, input_shape))
     if weights is not None:
         raise ModelFormatError(f"weights= is for a Python model definition, but {path} is not a .py file",
                                ["pass the definition file as the model and the state_dict as weights"])
-    loaded = _load_other(path, input_shape, nir_options)
+    loaded = call_user(path, "reading it", lambda: _load_other(path, input_shape, nir_options))
     if input_shape is not None and tuple(input_shape) != loaded.input_shape:
         raise ModelFormatError(f"{path} was saved for input shape {loaded.input_shape}, not {tuple(input_shape)}")
+    return _check_not_empty(path, loaded)
+
+
+_SYNAPSES = (ir.Conv2d, ir.Linear, ir.AvgPool2d, ir.SumPool2d)
+
+
+def _check_not_empty(path: Path, loaded: LoadedModel) -> LoadedModel:
+    if not any(isinstance(node, _SYNAPSES) for node in loaded.graph.nodes.values()):
+        raise ModelFormatError(f"{path} has no synapse layer (an empty Sequential?): there is "
+                               "nothing to put on the chip", ["give a network with at least one "
+                                                              "synapse layer and a spiking neuron"])
     return loaded

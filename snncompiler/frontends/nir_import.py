@@ -91,6 +91,7 @@ from snncompiler.errors import ModelFormatError, UnsupportedLayerError
 from snncompiler.frontends.fold import fold_bare_pools
 from snncompiler.frontends.nir_neurons import (FLAVORS, ApproximationWarning, Context, Unsupported,
                                                as_float_array, collapse, neuron_node, step_seconds)
+from snncompiler.safe_files import check_hdf5_sizes
 from snncompiler.schema import StrictOptions
 from snncompiler.target import load_target
 
@@ -110,7 +111,7 @@ class NirOptions(StrictOptions):
     (:math:`d = 1 - dt/\tau`) or ``"exp"`` (:math:`d = e^{-dt/\tau}`).
     """
 
-    dt_s: Annotated[float, Field(gt=0, strict=False)] | None = None
+    dt_s: Annotated[float, Field(gt=0, le=1, strict=False)] | None = None
     flavor: Literal[tuple(FLAVORS)] = "spec"  # type: ignore[valid-type]
     discretization: Literal[DISCRETIZATIONS] = "euler"  # type: ignore[valid-type]
 
@@ -364,11 +365,11 @@ def read_nir(path, options: NirOptions | None = None, *, target: str = DEFAULT_T
     Raises
     ------
     ModelFormatError
-        The file is missing or is not a NIR file ``nir.read`` can load.
+        The file is missing, not a regular file, declares datasets over
+        :data:`~snncompiler.safe_files.MAX_ARRAY_BYTES` or is not a NIR file ``nir.read`` can load.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ModelFormatError(f"NIR file {path} does not exist")
+    check_hdf5_sizes(path, "NIR file", ModelFormatError)  # declared sizes, before nir.read reads them
     try:
         nir_graph = nir.read(path, type_check=False)  # our Graph.validate checks shapes, naming each
     except Exception as exc:  # nir.read raises assorted errors (OSError, KeyError, AssertionError)

@@ -24,6 +24,7 @@ from typing import Annotated
 import numpy as np
 from pydantic import Field
 
+from snncompiler.errors import ResourceLimitError
 from snncompiler.ir.partitioning import (ADDITIVE, RESOURCES, CoreUsage, LayerPartition, LowerBound,
                                          Partitioning, Piece, Tiling)
 from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
@@ -32,6 +33,10 @@ from snncompiler.passes.core_packing import pack_pieces, piece_traffic
 from snncompiler.passes.tiling import TilingChoice, TilingEvaluator, choose_tiling, core_limits, layer_layout
 from snncompiler.schema import StrictOptions
 from snncompiler.target import Target
+
+#: A network whose lower bound exceeds this many times the board's cores is refused before
+#: partitioning: no tiling can fit it, and the search over so many pieces takes minutes.
+HOPELESS_FACTOR = 4
 
 
 class PartitionOptions(StrictOptions):
@@ -45,10 +50,10 @@ class PartitionOptions(StrictOptions):
     """
 
     headroom: tuple[Annotated[float, Field(gt=0, le=1)], ...] = Field(
-        default=(1.0, 0.9, 0.8), min_length=1, strict=False)
+        default=(1.0, 0.9, 0.8), min_length=1, max_length=16, strict=False)
     granularity: tuple[Annotated[int, Field(ge=0, le=8)], ...] = Field(
-        default=(0, 1, 2, 3), min_length=1, strict=False)
-    tolerance: float = Field(default=0.02, ge=0)
+        default=(0, 1, 2, 3), min_length=1, max_length=16, strict=False)
+    tolerance: float = Field(default=0.02, ge=0, le=1)
 
 
 def _profile_ids(layers: list[QuantizedLayer]) -> tuple[np.ndarray, np.ndarray]:
@@ -141,7 +146,10 @@ def _core_usage(pieces: list[Piece], packed: list[list[int]], limits: dict[str, 
 def partition(qgraph: QuantizedGraph, target: Target, options: PartitionOptions | None = None) -> Partitioning:
     """Cut every layer into pieces that fit one core and pack them onto cores (module docstring).
 
-    Tries every ``(headroom, granularity)`` of ``options`` in order, stopping early once a
+    A network whose lower bound exceeds :data:`HOPELESS_FACTOR` times the board's cores is
+    refused at once (:class:`~snncompiler.errors.ResourceLimitError`); one merely over the
+    board is partitioned, so that the place stage can report what was tried. Tries every ``(headroom, granularity)``
+    of ``options`` in order, stopping early once a
     packing reaches the lower bound; keeps the fewest cores (then the fewest pieces). The
     winner is packed again with traffic affinity (:func:`pack_pieces`), kept when it needs
     no more cores.
@@ -150,6 +158,13 @@ def partition(qgraph: QuantizedGraph, target: Target, options: PartitionOptions 
     evaluator = TilingEvaluator(qgraph, target)
     limits = evaluator.limits
     bound = lower_bound(qgraph, target)
+    if bound.cores > HOPELESS_FACTOR * target.n_cores:  # refused before the (long) tiling search
+        raise ResourceLimitError(
+            f"the network cannot fit {target.name}: it needs at least {bound.cores} cores, the "
+            f"board has {target.n_cores}",
+            [f"{name}: {total} in all, {limit} per core: at least {cores} cores"
+             for name, (total, limit, cores) in bound.per_resource.items() if cores > target.n_cores]
+            + ["choose a bigger target (see `snnc targets`) or make the network smaller"])
     best = None
     settings = [(h, g) for h in options.headroom for g in options.granularity]
     for headroom, granularity in settings:

@@ -31,9 +31,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from pydantic import Field
 
+from snncompiler.errors import GraphError, QuantizationError
 from snncompiler.ir import graph as ir
-from snncompiler.errors import QuantizationError
 from snncompiler.ir.qgraph import CompartmentParams, QuantizedGraph, QuantizedLayer
 from snncompiler.schema import StrictOptions
 from snncompiler.target import Registers, Target
@@ -47,8 +48,8 @@ class QuantizeOptions(StrictOptions):
     fits, keeping the most bits; lava-dl netx fixes 6, so a netx export needs 6).
     """
 
-    weight_exponent: int = 0
-    bias_exponent: int | None = None
+    weight_exponent: int = Field(default=0, ge=-64, le=64)
+    bias_exponent: int | None = Field(default=None, ge=-64, le=64)
 
 
 @dataclass(frozen=True)
@@ -227,6 +228,10 @@ def quantize(graph: ir.Graph, target: Target, options: QuantizeOptions | None = 
     """Quantize every spiking layer of ``graph`` for ``target`` (see module docstring)."""
     options = options or QuantizeOptions()
     layers = graph.spiking_layers()
+    if not layers:
+        raise GraphError("the model has no spiking layer (an empty Sequential?): there is nothing "
+                         "to put on the chip", ["give a network with at least one synapse layer "
+                                                "followed by a spiking neuron"])
     # A layer's source is named by its neuron in the IR; in the quantized graph by its layer name.
     layer_of_neuron = {layer.neuron_name: layer.synapse_name for layer in layers}
     problems: list[str] = []

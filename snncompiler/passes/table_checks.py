@@ -11,7 +11,11 @@ of the hardware model within its limit (:data:`~snncompiler.ir.partitioning.RESO
 the stored per-list words), weights legal for the mixed-sign mode, delay bits within range.
 Every route (output axons, input routes, event map) must point at an existing core and one
 of its input axons, and the neuron address table must agree with the compartment tables both
-ways. All problems are collected, each naming the core (and its layers) or the table.
+ways. Every register value (biases, decays, refractory delays, thresholds, voltage range,
+weights, weight exponents, storage formats, delay bits) must lie in the target's register range,
+in the tables (:func:`register_problems`) and in the quantized graph
+(:func:`qgraph_register_problems`) alike. All problems are collected, each naming the core (and
+its layers) or the table.
 """
 
 from __future__ import annotations
@@ -19,8 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from snncompiler.costs import SynapseFormat
-from snncompiler.ir.tables import CoreTables, Routes, Tables, core_key
-from snncompiler.target import Target
+from snncompiler.ir.qgraph import QuantizedGraph
+from snncompiler.ir.tables import FORMAT_DENSE, FORMAT_SPARSE, CoreTables, Routes, Tables, core_key
+from snncompiler.target import IntRange, Target
 
 
 def _out_of(values: np.ndarray, lo: int, hi: int) -> int:
@@ -181,4 +186,64 @@ def table_problems(tables: Tables, target: Target) -> list[str]:
                                     em.n_addresses, axons_of, "event_map/")
     if not problems:
         problems += _address_problems(tables)
+    return problems
+
+
+def _ranges_problems(where: str, checks: dict[str, tuple[np.ndarray, IntRange]]) -> list[str]:
+    """One problem per register whose values leave ``lo..hi`` of its range."""
+    problems = []
+    for name, (values, legal) in checks.items():
+        values = np.asarray(values, np.int64)
+        bad = np.count_nonzero((values < legal.min) | (values > legal.max))
+        if bad:
+            problems.append(f"{where}: {bad} {name} values outside the register range "
+                            f"{legal.min}..{legal.max}")
+    return problems
+
+
+def _weight_range(target: Target) -> IntRange:
+    regs = target.chip.registers
+    return IntRange(min=min(regs.weight_mixed_sign.min, regs.weight_excitatory.min),
+                    max=max(regs.weight_mixed_sign.max, regs.weight_excitatory.max))
+
+
+def register_problems(tables: Tables, target: Target) -> list[str]:
+    """Every core's register values against the target's register ranges."""
+    regs, limits = target.chip.registers, target.chip.core
+    delay_bits = IntRange(min=0, max=limits.synapse_delay_bits_max)
+    storage = IntRange(min=min(FORMAT_DENSE, FORMAT_SPARSE), max=max(FORMAT_DENSE, FORMAT_SPARSE))
+    problems = []
+    for core in tables.cores:
+        comp, syn = core.compartments, core.synapses
+        where = f"cores/ (chip {core.chip_id} core {core.core_id})"
+        problems += _ranges_problems(where, {
+            "bias_mant": (comp.bias_mant, regs.bias_mant), "bias_exp": (comp.bias_exp, regs.bias_exp),
+            "decay_u": (comp.profile_decay_u, regs.decay_u),
+            "decay_v": (comp.profile_decay_v, regs.decay_v),
+            "refract_delay": (comp.profile_refract_delay, regs.refract_delay),
+            "vth_mant": (comp.threshold_vth_mant, regs.vth_mant),
+            "vmin/vmax": (np.array([comp.vmin, comp.vmax]), regs.voltage),
+            "synapse weight": (syn.weight, _weight_range(target)),
+            "wgt_exp": (syn.wgt_exp, regs.weight_exponent),
+            "storage format": (syn.storage, storage), "delay_bits": (syn.delay_bits, delay_bits)})
+        if comp.vmin > 0 or comp.vmax < 0:
+            problems.append(f"{where}: voltage range {comp.vmin}..{comp.vmax} does not hold 0")
+    return problems
+
+
+def qgraph_register_problems(qgraph: QuantizedGraph, target: Target) -> list[str]:
+    """Every quantized layer's registers and weights against the target's ranges."""
+    regs = target.chip.registers
+    problems = _ranges_problems("qgraph.json", {"vmin/vmax": (np.array([qgraph.vmin, qgraph.vmax]),
+                                                              regs.voltage)})
+    for layer in qgraph.layers:
+        comp = layer.compartment
+        problems += _ranges_problems(f"qgraph/ (layer {layer.name})", {
+            "weight": (layer.weight, _weight_range(target)),
+            "wgt_exp": (np.array([layer.wgt_exp]), regs.weight_exponent),
+            "bias_mant": (comp.bias_mant, regs.bias_mant), "bias_exp": (np.array([comp.bias_exp]), regs.bias_exp),
+            "decay_u": (np.array([comp.decay_u]), regs.decay_u),
+            "decay_v": (np.array([comp.decay_v]), regs.decay_v),
+            "refract_delay": (np.array([comp.refract_delay]), regs.refract_delay),
+            "vth_mant": (np.array([comp.vth_mant]), regs.vth_mant)})
     return problems

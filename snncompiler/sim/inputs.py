@@ -1,7 +1,7 @@
 """What ``snnc simulate`` and ``snnc verify`` feed a build: a spike raster or an event recording.
 
 A FILE is an integer spike raster (``.npy``, or ``.npz`` holding one array or a ``spikes``
-array; loaded with ``allow_pickle=False``) of shape ``[T, n_inputs]`` or ``[T, B, ...]``, or
+array; loaded with ``allow_pickle=False``, every header checked before allocating) of shape ``[T, n_inputs]`` or ``[T, B, ...]``, or
 an event recording in any format :func:`snncompiler.events.read_events` reads. Events are
 resized to the network's input, binned at the build's ``time.step_us`` (optionally cut into
 windows of ``W`` ms, one sample each, and reduced to their key events) and sent through the
@@ -10,7 +10,6 @@ build's event map as input addresses (paper Eq. 3). The build's drain steps are 
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +20,9 @@ from snncompiler.events.readers import read_events
 from snncompiler.events.types import EventStream
 from snncompiler.ir.event_map import input_address
 from snncompiler.ir.tables import Tables
-from snncompiler.recipe import TimeOptions
+from snncompiler.recipe import MAX_STEPS, TimeOptions
 from snncompiler.ir.qgraph import QuantizedGraph
+from snncompiler.safe_files import MAX_ARRAY_BYTES, check_input, load_npz, parse_npy, read_input_bytes
 from snncompiler.sim.compare import Divergence, agreement, first_divergence
 from snncompiler.sim.quantized import simulate_quantized, with_drain
 from snncompiler.sim.reference import ReferenceProgram, ReferenceRun, simulate_addresses, simulate_tables
@@ -31,22 +31,31 @@ RASTER_SUFFIXES = (".npy", ".npz")
 
 
 def _read_raster(path: Path) -> np.ndarray | None:
-    """The raster in ``path``, or None when it is an event file (an npz of event columns)."""
-    try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise SimulationInputError(f"{path}: not a readable numpy file ({exc})") from None
-    if isinstance(data, np.ndarray):
-        return data
-    with data:
-        if "spikes" in data.files:
-            return data["spikes"]
-        if len(data.files) == 1:
-            return data[data.files[0]]
-        if {"t", "x", "y", "p"} <= set(data.files):
-            return None
-        raise SimulationInputError(f"{path} holds arrays {sorted(data.files)}",
-                                   ["store one array, or name the raster 'spikes'"])
+    """The raster in ``path``, or None when it is an event file (an npz of event columns).
+    Array headers are checked before anything is allocated (:mod:`snncompiler.safe_files`)."""
+    if path.suffix == ".npy":
+        return parse_npy(read_input_bytes(path, "spike raster", SimulationInputError), str(path),
+                         SimulationInputError)
+    data = load_npz(path, "spike raster", SimulationInputError)
+    if "spikes" in data:
+        return data["spikes"]
+    if len(data) == 1:
+        return next(iter(data.values()))
+    if {"t", "x", "y", "p"} <= set(data):
+        return None
+    raise SimulationInputError(f"{path} holds arrays {sorted(data)}",
+                               ["store one array, or name the raster 'spikes'"])
+
+
+def check_run_size(path: Path | str, n_steps: int, n_samples: int, shape: tuple[int, ...]) -> None:
+    """Refuse a run longer than :data:`~snncompiler.recipe.MAX_STEPS` steps or whose int64
+    raster ``[T, B, *shape]`` would exceed :data:`~snncompiler.safe_files.MAX_ARRAY_BYTES`."""
+    n_bytes = 8 * n_steps * n_samples * int(np.prod(shape, dtype=object))
+    if n_steps > MAX_STEPS or n_bytes > MAX_ARRAY_BYTES:
+        raise SimulationInputError(
+            f"{path}: {n_steps:,} steps x {n_samples:,} samples of {tuple(shape)} inputs is too "
+            f"large to simulate (at most {MAX_STEPS:,} steps and {MAX_ARRAY_BYTES:,} bytes)",
+            ["give a shorter input, or cut it into windows with --window-ms"])
 
 
 def events_as_raster(stream: EventStream, input_shape: tuple[int, ...], step_us: int,
@@ -70,6 +79,7 @@ def events_as_raster(stream: EventStream, input_shape: tuple[int, ...], step_us:
         windows = [(w.stream, w.start_us) for w in cut]
         if not windows:
             raise SimulationInputError(f"{path} is shorter than one window of {window_ms} ms")
+    check_run_size(path, n_steps, len(windows), shape)
     if kep:
         windows = [(extract_key_events(w, seed=i)[0] if len(w.events) else w, start)
                    for i, (w, start) in enumerate(windows)]
@@ -80,9 +90,7 @@ def events_as_raster(stream: EventStream, input_shape: tuple[int, ...], step_us:
 def read_input(path: str | Path, build: Build, window_ms: float | None = None,
                kep: bool = False) -> tuple[np.ndarray, bool]:
     """``(spikes [T + drain, B, ...] int64, from_events)`` for a build (module docstring)."""
-    path = Path(path)
-    if not path.is_file():
-        raise SimulationInputError(f"input file {path} does not exist")
+    path = check_input(path, "input file", SimulationInputError)
     raster = _read_raster(path) if path.suffix in RASTER_SUFFIXES else None
     data = read_events(path) if raster is None else raster
     return input_spikes(data, build.tables, build.manifest.recipe.time, window_ms, kep, str(path))
@@ -104,6 +112,10 @@ def input_spikes(data: np.ndarray | EventStream, tables: Tables, time: TimeOptio
         raise SimulationInputError(f"{what}: a spike raster must hold integers, not {raster.dtype}")
     if raster.ndim == 2:
         raster = raster[:, None]
+    if raster.ndim < 2:
+        raise SimulationInputError(f"{what}: a spike raster is [T, n_inputs] or [T, B, ...], "
+                                   f"not {raster.ndim}-d")
+    check_run_size(what, raster.shape[0], raster.shape[1], raster.shape[2:])
     return with_drain(raster.astype(np.int64), time.drain_steps_for(len(tables.layers))), from_events
 
 
@@ -113,6 +125,8 @@ def random_inputs(tables: Tables, time: TimeOptions, seed: int, samples: int,
     with probability ``rate`` at each of the recipe's ``time.steps`` steps."""
     if samples < 1 or not 0.0 < rate <= 1.0:
         raise ConfigError(f"samples must be >= 1 and the rate in (0, 1], got {samples} and {rate}")
+    check_run_size("the random inputs", time.steps + time.drain_steps_for(len(tables.layers)),
+                   samples, tables.input_shape)
     rng = np.random.default_rng(seed)
     spikes = (rng.random((time.steps, samples, *tables.input_shape)) < rate).astype(np.int64)
     return with_drain(spikes, time.drain_steps_for(len(tables.layers)))
