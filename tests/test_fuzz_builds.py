@@ -22,6 +22,7 @@ from build_fixtures import tiny_placement, tiny_qgraph, tiny_tables
 from fuzz_helpers import REPO, assert_refused, edit_manifest, rehash, run_in_process, run_limited, snapshot
 from snncompiler.artifact import write_build
 from snncompiler.recipe import resolve_recipe
+from snncompiler.report.html import render_html
 from snncompiler.target import load_target
 
 SEED = 16
@@ -36,8 +37,9 @@ def good_build(tmp_path_factory) -> Path:
     tables = tiny_tables(qgraph, target)
     dest = tmp_path_factory.mktemp("good") / "build"
     recipe = resolve_recipe(REPO / "models" / "dodgenet.yaml", {"output": str(dest)})
-    write_build(dest, recipe=recipe, target=target, qgraph=qgraph,
-                placement=tiny_placement(tables, target), tables=tables)
+    placement = tiny_placement(tables, target)
+    write_build(dest, recipe=recipe, target=target, qgraph=qgraph, placement=placement,
+                tables=tables, report_html=render_html(placement, target))
     np.save(dest.parent / "raster.npy", np.zeros((3, 12), np.int64))
     return dest
 
