@@ -70,6 +70,46 @@ def test_hostile_definitions_are_user_errors(tmp_path, variant):
     assert words in message
 
 
+@pytest.mark.parametrize("padding", [1, 2, 3])
+def test_a_conv_whose_taps_all_fall_in_the_padding_is_a_user_error(tmp_path, padding):
+    """A 1x1 input, kernel 1, stride padding + 1: every output sits in the padding."""
+    model = tmp_path / "pad.py"
+    model.write_text(TINY_DEFINITION.replace("(2, 4, 4)", "(1, 1, 1)").replace(
+        "snn.Flatten(), snn.Linear(32, 4)", f"snn.Conv2d(1, 2, 1, stride={padding + 1}, padding={padding})"))
+    argv = ["compile", model, "--target", "wolf-mountain", "-o", tmp_path / "build"]
+    assert "padding" in assert_refused(run_in_process(argv), "layer 0 (Conv2d)")
+
+
+@pytest.mark.parametrize("variant", range(2))
+def test_a_threshold_limited_pool_keeps_its_weight_exact_and_verifies(tmp_path, variant):
+    """A pool whose threshold, not its weight, limits the scale still realises 1/k^2 exactly:
+    the build verifies against its chip-equivalent float model."""
+    threshold = float(_rng(11, variant).uniform(100, 5000))
+    model = tmp_path / "pool.py"
+    model.write_text(TINY_DEFINITION.replace("snn.Flatten(), snn.Linear(32, 4), snn.CubaLIF()",
+                                             f"snn.AvgPool2d(2), snn.CubaLIF(threshold={threshold})"))
+    out = tmp_path / "build"
+    assert run_in_process(["compile", model, "--target", "wolf-mountain", "-o", out])[0] == 0
+    status, stdout, err = run_in_process(["verify", out, "--model", model, "--samples", "2"])
+    assert status == 0 and "reference_vs_chip_equivalent: 1/1 layers identical" in stdout, err
+
+
+@pytest.mark.slow
+def test_a_network_over_the_board_writes_its_failure_report(tmp_path):
+    """Linear(1, 140000) needs 137 cores of wolf-mountain's 128: a report, not a crash."""
+    model = tmp_path / "wide.py"
+    model.write_text(TINY_DEFINITION.replace("(2, 4, 4)", "(1,)").replace(
+        "snn.Flatten(), snn.Linear(32, 4)", "snn.Linear(1, 140000)"))
+    out = tmp_path / "build"
+    argv = ["compile", model, "--target", "wolf-mountain", "-o", out]
+    before = snapshot(tmp_path)
+    message = assert_refused(run_in_process(argv), "does not fit wolf-mountain", root=tmp_path,
+                             before=before, allowed={"build.failed", "build.failed/report.html",
+                                                     "build.failed/placement.json"})
+    assert "placement report written" in message
+    assert run_in_process(["inspect", out.parent / "build.failed"])[0] == 0
+
+
 # --- checkpoints ---------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

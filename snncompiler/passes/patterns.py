@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from snncompiler.costs import SynapseFormat
+from snncompiler.errors import GraphError
 from snncompiler.ir.partitioning import AxonLayout, Tiling
 from snncompiler.ir.qgraph import QuantizedLayer
 from snncompiler.ir.tables import FORMAT_DENSE, FORMAT_SPARSE, expand_ranges
@@ -116,6 +117,11 @@ def conv_layout(layer: QuantizedLayer, tiling: Tiling, fmt: SynapseFormat, base_
                       np.broadcast_to(kr[None, :, None], shape).ravel(),
                       np.broadcast_to(kq[None, None, :], shape).ravel(),
                       np.full(pre.size, t_w * (layer.out_shape[0] + 1) + t_c), base.ravel()))
+    if not parts:
+        raise GraphError(f"layer {layer.name} ({layer.op}): every kernel tap falls in the padding "
+                         f"(input {tuple(layer.in_shape)}, kernel {kh}x{kw}, stride "
+                         f"{tuple(layer.stride)}, padding {tuple(layer.padding)}), so no input reaches it",
+                         ["make the padding smaller than the kernel, or the input larger"])
     pre, tile_of, kc, kr, kq, tshape, base = (np.concatenate(col) for col in zip(*parts))
     pattern, first = lex_groups(chans[1, kc], rows[1, kr], cols[1, kq], tshape)
     t_w, t_c = tshape[first] // (layer.out_shape[0] + 1), tshape[first] % (layer.out_shape[0] + 1)

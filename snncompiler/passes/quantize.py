@@ -102,9 +102,14 @@ def synapse_weights(syn: ir.Conv2d | ir.Linear | ir.AvgPool2d | ir.SumPool2d,
     return "conv", weight, {"stride": tuple(syn.stride), "padding": (0, 0), "groups": channels}
 
 
-def _exact_pool_scale(w0: float, theta_gain: float, regs: Registers) -> float:
-    """Largest ``m / w0`` (m even, m_max/2 <= m <= m_max) with ``theta_gain * m / w0`` integral."""
-    step, m_max = regs.weight_mixed_sign.step, regs.weight_mixed_sign.max
+def _exact_pool_scale(w0: float, theta_gain: float, regs: Registers,
+                      s_max: float = np.inf) -> float:
+    """Largest ``m / w0`` (m a multiple of the weight step, m_max/2 <= m <= m_max, and
+    ``m / w0 <= s_max``) with ``theta_gain * m / w0`` integral, else ``m_max / w0``: the pool
+    weight ``w0`` is then exactly ``m / S``."""
+    step = regs.weight_mixed_sign.step
+    m_max = regs.weight_mixed_sign.max if s_max * w0 >= regs.weight_mixed_sign.max else \
+        max(step, int(s_max * w0 // step) * step)
     for m in range(m_max, m_max // 2 - 1, -step):
         level = theta_gain * m / w0
         if abs(level - round(level)) < 1e-9:
@@ -123,6 +128,8 @@ def _choose_scale(weight: np.ndarray, theta_gain: float, uniform: bool,
     s_w = _exact_pool_scale(max_abs, theta_gain, regs) if uniform else w_lim / max_abs
     if s_w <= s_vth:
         return s_w, "weights"
+    if uniform:  # the threshold limits the scale: keep the pool weight exact below it
+        return _exact_pool_scale(max_abs, theta_gain, regs, s_vth), "threshold"
     return s_vth, "threshold"
 
 
