@@ -88,6 +88,8 @@ def test_eval_on_two_jobs_equals_one_job_bit_for_bit(weights, tmp_path):
 
 
 def test_jobs_below_one_is_a_user_error(weights, tmp_path, capsys):
-    code = main(["eval", "--synth", "2", "--sets", "ball_indoor_normal", "--windows", "30",
-                 "--weights", str(weights), "-o", str(tmp_path / "ev"), "--jobs", "0"])
-    assert code == 2 and "--jobs 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:  # refused by argparse, before any work
+        main(["eval", "--synth", "2", "--sets", "ball_indoor_normal", "--windows", "30",
+              "--weights", str(weights), "-o", str(tmp_path / "ev"), "--jobs", "0"])
+    assert exit_info.value.code == 2
+    assert "argument --jobs: 0 is outside [1, 64]" in capsys.readouterr().err
