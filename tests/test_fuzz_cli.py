@@ -51,6 +51,14 @@ OPTIONS = [
     (["train", "--data", "d", "-o", "m.pt"], "--threads", "int", 1, 1024),
     (["eval", "-o", "e"], "--windows", "int", 1, 10_000),
     (["demo"], "--n", "int", 1, 10_000),
+    (["run", "b", "--source", "r.bag"], "--window-ms", "float-open", 0, 8.64e7),
+    (["run", "b", "--source", "r.bag"], "--speed", "float", 0, 1000),
+    (["run", "b", "--source", "r.bag"], "--duration-s", "float-open", 0, 1e7),
+    (["run", "b", "--source", "r.bag"], "--queue-steps", "int", 1, 1 << 20),
+    (["pack", "m.py", "-o", "p.pt"], "--steps", "int", 1, 10_000),
+    (["pack", "m.py", "-o", "p.pt"], "--step-us", "int", 1, 1_000_000),
+    (["experiment", "fig6", "--data", "d", "-o", "e"], "--n", "int", 1, 100_000),
+    (["experiment", "fig6", "--data", "d", "-o", "e"], "--threads", "int", 1, 1024),
 ]
 
 

@@ -12,6 +12,7 @@ import json
 import sys
 from pathlib import Path
 
+from snncompiler.commands import SEED, count
 from snncompiler.errors import ConfigError
 from snncompiler.shipped import shipped_dir
 
@@ -30,15 +31,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--models", type=Path, default=DEFAULT_MODELS,
                         help="folder of <scheme>_w<W>.pt weights (ours falls back to the shipped "
                              f"models/dodgenet_w<W>.pt; default {DEFAULT_MODELS})")
-    parser.add_argument("--n", type=int, help="use the first N samples of each set (default all)")
+    parser.add_argument("--n", type=count(100_000), help="use the first N samples of each set (default all)")
     parser.add_argument("--chip-n", action="append", default=[], metavar="SCHEME=N",
                         help="run only a seeded subset of N samples per set on the chip for a "
                              "spiking scheme (e.g. ef-snn=100); the float network still sees all")
-    parser.add_argument("--windows", nargs="+", type=int, default=[30, 50, 100],
+    parser.add_argument("--windows", nargs="+", type=count(10_000), default=[30, 50, 100],
                         help="windows W in ms (default 30 50 100)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of KEP and the chip subsets")
+    parser.add_argument("--seed", type=SEED, default=0, help="seed of KEP and the chip subsets")
     parser.add_argument("--target", default="kapoho-bay")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    parser.add_argument("--threads", type=count(1024), default=1, help="torch CPU threads (default 1)")
     parser.set_defaults(func=run)
 
 

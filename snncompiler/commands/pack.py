@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import argparse
 
-from snncompiler.commands import add_format_option, print_json
+from snncompiler.commands import add_format_option, bounded, count, print_json
+from snncompiler.recipe import MAX_STEP_US, MAX_STEPS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -23,9 +24,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--weights", help="state_dict checkpoint for a .py model definition "
                                           "(default: <stem>.pt beside it)")
     parser.add_argument("-o", "--output", required=True, help="checkpoint to write (.pt)")
-    parser.add_argument("--steps", type=int, help="input steps of the window the model was trained "
+    parser.add_argument("--steps", type=count(MAX_STEPS), help="input steps of the window the model was trained "
                                                   "for (default: as recorded in a checkpoint, else not recorded)")
-    parser.add_argument("--step-us", type=int, default=1000,
+    parser.add_argument("--step-us", type=bounded(int, 1, MAX_STEP_US), default=1000,
                         help="event time per step in microseconds (default 1000: one per millisecond)")
     add_format_option(parser)
     parser.set_defaults(func=run)

@@ -15,6 +15,7 @@ import argparse
 import json
 import threading
 
+from snncompiler.commands import WINDOW_MS, bounded, count
 from snncompiler.dodging.actions import desired_counts
 from snncompiler.errors import ConfigError
 from snncompiler.runtime import Runtime, WindowResult, open_source, run_loop
@@ -26,14 +27,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("build", help="build directory written by snnc compile")
     parser.add_argument("--source", required=True,
                         help="a recording, udp://HOST:PORT, or camera[:NAME]")
-    parser.add_argument("--window-ms", type=float, default=100.0, help="window W (default 100)")
+    parser.add_argument("--window-ms", type=WINDOW_MS, default=100.0, help="window W (default 100)")
     parser.add_argument("--kep", action="store_true", help="keep only the key events of each window")
-    parser.add_argument("--speed", type=float, default=1.0,
+    parser.add_argument("--speed", type=bounded(float, 0.0, 1000.0), default=1.0,
                         help="replay speed of a recording (default 1: real time; 0: as fast as possible)")
     parser.add_argument("--topic", help="the event topic of a ROS bag holding several")
     parser.add_argument("--serial", metavar="PORT", help="send each action to the chassis controller")
-    parser.add_argument("--duration-s", type=float, help="stop a live source after this long")
-    parser.add_argument("--queue-steps", type=int,
+    parser.add_argument("--duration-s", type=bounded(float, 0.0, 1e7, low_open=True), help="stop a live source after this long")
+    parser.add_argument("--queue-steps", type=count(1 << 20),
                         help="bound of the step queue, oldest steps dropped when full "
                              "(default: two windows)")
     parser.add_argument("--format", choices=("text", "jsonl"), default="text",
