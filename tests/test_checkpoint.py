@@ -118,6 +118,8 @@ def _layer(data, name):
     (lambda d: d["architecture"].update(version=7), r"architecture description version 7 is not supported"),
     (lambda d: d.pop("state_dict"), r"not a well-formed snnc-checkpoint(.|\n)*missing key 'state_dict'"),
     (lambda d: d["architecture"].update(input_shape=[2, 9]), r"does not run on time-major input \[T, B, 2, 9\]"),
+    (lambda d: d["state_dict"].update({"fc1.weight": d["state_dict"]["fc1.weight"].to(torch.complex64)}),
+     r"holds tensors snnc cannot take as weights(.|\n)*'fc1.weight': dtype torch.complex64"),
 ])
 def test_bad_checkpoints_exit_2_naming_the_problem(packed, capsys, edit, message):
     _, path = packed

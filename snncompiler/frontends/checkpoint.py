@@ -17,8 +17,9 @@ Python definition with its state_dict into it.
 
 Refused, each with a :class:`~snncompiler.errors.ModelFormatError` naming the file: another
 format version, missing or unknown top-level keys, an invalid description (unknown layer type,
-bad parameter: named by dotted key), a state_dict that disagrees with its description, and
-(by ``torch.load`` itself) any pickled object.
+bad parameter: named by dotted key), a state_dict that disagrees with its description or
+holds sparse, complex or quantized tensors, and (by ``torch.load`` itself) any pickled
+object.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from torch import nn
 
 from snncompiler.frontends.architecture import ARCHITECTURE_VERSION, Architecture, TimeSpec
 from snncompiler.errors import GraphError, ModelFormatError
+from snncompiler.frontends.model_checks import check_tensors
 from snncompiler.frontends.model_files import LoadedModel, check_keys, keyed_for, load_state_dict, sha256_file
 from snncompiler.frontends.sequential import build_module, describe_module
 from snncompiler.frontends.torch_fx import trace
@@ -92,6 +94,7 @@ def parse_checkpoint(path: Path, data: dict) -> Checkpoint:
     if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
                                               for k, v in state.items()):
         raise ModelFormatError(f"{path}: its state_dict is not a mapping of names to tensors", [_REPACK])
+    check_tensors(path, state)  # dense, real: a complex weight is refused, not truncated
     return Checkpoint(architecture, state)
 
 

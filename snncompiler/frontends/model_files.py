@@ -123,9 +123,7 @@ def _state_dict_of(path: Path, data) -> dict[str, torch.Tensor]:
     """The state_dict in ``data`` (``torch.load`` of ``path``), or why it is none."""
     from snncompiler.frontends.checkpoint import is_checkpoint, parse_checkpoint  # it imports this module
     if is_checkpoint(data):
-        state = parse_checkpoint(path, data).state_dict
-        check_tensors(path, state)
-        return state
+        return parse_checkpoint(path, data).state_dict  # its tensors checked there
     if isinstance(data, dict) and len(data) == 1 and next(iter(data)) in _STATE_DICT_WRAPPERS:
         data = next(iter(data.values()))
     if not isinstance(data, dict) or not all(isinstance(v, torch.Tensor) for v in data.values()):
