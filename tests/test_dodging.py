@@ -20,6 +20,7 @@ from snncompiler.dodging.dataset import (SET_NAMES, TRAIN_SET, load_manifest, lo
                                          write_set)
 from snncompiler.dodging.actions import desired_counts
 from snncompiler.dodging.loss import spike_count_loss
+from snncompiler.dodging.evaluate import SHIPPED_SCENARIO
 from snncompiler.dodging.train import (TrainConfig, accuracy, batch_input, count_spiking_layers,
                                        kep_mask, kep_windows, train)
 from snncompiler.errors import ConfigError, EventFormatError, SimulationInputError
@@ -258,7 +259,6 @@ def test_train_cli_refuses_a_directory_without_manifest(tmp_path, capsys):
 
 
 SHIPPED = ROOT / "models" / "dodgenet.pt"
-SHIPPED_SCENARIO = "looming"
 
 
 @pytest.mark.skipif(not SHIPPED.is_file(), reason="models/dodgenet.pt not trained yet")
@@ -270,3 +270,12 @@ def test_shipped_model_dodges_fresh_indoor_balls():
     from snncompiler.dodging.train import output_counts
     counts = output_counts(model, samples, 100, batch=8)
     assert accuracy(counts, samples.labels) >= 7 / 8
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["crossing", "looming"])
+def test_demo_says_when_its_scene_is_not_the_one_the_shipped_weights_learnt(scenario, tmp_path, capsys):
+    assert main(["demo", "--n", "1", "--scenario", scenario, "-o", str(tmp_path / "demo")]) == 0
+    out = capsys.readouterr().out
+    assert f"scene {scenario}" in out
+    assert ("trained on the looming scene" in out) == (scenario != SHIPPED_SCENARIO)

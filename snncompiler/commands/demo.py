@@ -16,7 +16,9 @@ from pathlib import Path
 from snncompiler.commands import SEED, add_format_option, count, print_json
 from snncompiler.dodging.actions import decode_action, desired_counts
 from snncompiler.dodging.dataset import synthesize_set
-from snncompiler.dodging.evaluate import compile_dodgenet, evaluate_set, shipped_weights
+from snncompiler.dodging.evaluate import (SHIPPED_SCENARIO, compile_dodgenet, evaluate_set,
+                                          shipped_weights)
+from snncompiler.events.synthetic import SCENARIOS
 from snncompiler.safe_files import check_output_dir
 
 DEMO_SETS = ("ball_indoor_normal", "human_indoor_normal")
@@ -29,6 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--n", type=count(10_000), default=16, help="samples per set (default 16)")
     parser.add_argument("--target", default="kapoho-bay")
     parser.add_argument("--seed", type=SEED, default=1, help="test-set seed (training used 0)")
+    parser.add_argument("--scenario", choices=SCENARIOS, default=SCENARIOS[0],
+                        help=f"synthetic scene (default {SCENARIOS[0]}; the shipped weights were "
+                             f"trained on {SHIPPED_SCENARIO})")
     add_format_option(parser)
     parser.set_defaults(func=run)
 
@@ -43,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     rows = []
     for name in DEMO_SETS:
         progress(f"[snnc] rendering {args.n} samples of {name} (seed {args.seed}) ...")
-        samples = synthesize_set(name, args.n, args.seed)
+        samples = synthesize_set(name, args.n, args.seed, scenario=args.scenario)
         progress(f"[snnc] KEP and reference simulation of {name} ...")
         result = evaluate_set(program, model, samples, WINDOW_MS, use_kep=True, seed=args.seed,
                               drain_steps=compiled.drain_steps)
@@ -51,11 +56,17 @@ def run(args: argparse.Namespace) -> int:
         rows.append((result, actions))
     measured = program.target.measured
     if args.format == "json":
-        print_json({"weights": str(weights), "target": program.target.name,
+        print_json({"weights": str(weights), "target": program.target.name, "scenario": args.scenario,
+                    "shipped_scenario": SHIPPED_SCENARIO,
                     "sets": [{**r.as_dict(), "actions": [a.__dict__ for a in acts]} for r, acts in rows]})
         return 0
     print(f"DodgeNet ({weights.name}) compiled for {program.target.name}: "
-          f"{len(program.tables.cores)} cores; window {WINDOW_MS} ms, KEP on")
+          f"{len(program.tables.cores)} cores; window {WINDOW_MS} ms, KEP on, scene {args.scenario}")
+    if args.scenario != SHIPPED_SCENARIO:
+        print(f"note: the shipped weights were trained on the {SHIPPED_SCENARIO} scene, where the "
+              f"side an object comes from shows in where its events are; on {args.scenario} they "
+              f"are near chance (see models/dodgenet_training.md). "
+              f"`snnc demo --scenario {SHIPPED_SCENARIO}` shows them on their own scene.")
     for result, actions in rows:
         print(f"\n{result.set_name}: {result.n_samples} samples, events {result.mean_events_raw:.0f} -> "
               f"{result.mean_events_used:.0f} after KEP "

@@ -177,6 +177,12 @@ MODELS_DIR = shipped_dir("models")
 DEFINITION = MODELS_DIR / "dodgenet.py"
 
 
+#: The synthetic scene the shipped ``models/dodgenet*.pt`` were trained on. They predate the
+#: ``crossing`` scene (the default): on it they score near chance, because in ``looming`` the
+#: side an object comes from can be read from where its events are (issue 10 is still open).
+SHIPPED_SCENARIO = "looming"
+
+
 def shipped_weights(window_ms: int) -> Path:
     """The shipped weights for a window: ``models/dodgenet_w<W>.pt`` when present, else the
     default ``models/dodgenet.pt`` (trained at W = 100 ms)."""
