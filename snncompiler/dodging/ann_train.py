@@ -27,6 +27,7 @@ from torch import nn
 from snncompiler.dodging.baselines import ESTNet
 from snncompiler.dodging.dataset import SampleSet
 from snncompiler.dodging.inputs import standardised_frame, window_points
+from snncompiler.sim.compare import decide
 from snncompiler.dodging.train import (TrainConfig, TrainResult, prepare_run, run_epochs,
                                        show_progress)
 
@@ -57,12 +58,6 @@ def ann_scores(model: nn.Module, samples: SampleSet, window_ms: float, batch: in
             out.append(ann_logits(model, samples, indices[start:start + batch],
                                   window_ms).double().numpy())
     return np.concatenate(out) if out else np.zeros((0, 2))
-
-
-def ann_decisions(scores: np.ndarray) -> np.ndarray:
-    """Class per sample: the larger logit, -1 on equal logits (as :func:`~snncompiler.sim.compare.decide`)."""
-    scores = np.asarray(scores)
-    return np.where(scores[:, 0] == scores[:, 1], -1, np.argmax(scores, axis=1))
 
 
 def ann_epoch(model: nn.Module, optimizer: torch.optim.Optimizer, samples: SampleSet,
@@ -100,7 +95,7 @@ def train_ann(model: nn.Module, samples: SampleSet, config: TrainConfig,
         row = {"epoch": epoch, "train_loss": round(loss, 4)}
         if len(val_idx):
             scores = ann_scores(model, samples, config.window_ms, config.batch, val_idx)
-            acc = float((ann_decisions(scores) == samples.labels[val_idx]).mean())
+            acc = float((decide(scores) == samples.labels[val_idx]).mean())
             row |= {"val_accuracy": acc, "val_score": acc}
         return row
     return run_epochs(model, config, epoch_fn, checkpoint_dir, verbose, save_state)

@@ -50,6 +50,7 @@ from snncompiler.dodging.evaluate import (CompiledNetwork, chip_run, compile_dod
 from snncompiler.dodging.schemes import (SCHEMES, SPIKE_INPUT, float_decisions, is_spiking,
                                          load_model)
 from snncompiler.errors import ConfigError
+from snncompiler.sim.compare import decide
 
 EXPERIMENTS = ("fig6", "table4", "table5", "table6")
 WINDOWS = (30, 50, 100)
@@ -152,7 +153,7 @@ class Runner:
         run = chip_run(compiled.program, chosen, window, len(compiled.program.tables.layers),
                        encoding=SPIKE_INPUT[scheme],
                        progress=lambda done: self.progress(f"  chip {done}/{len(subset)}"))
-        decided = np.where(run.counts[:, 0] == run.counts[:, 1], -1, run.counts.argmax(1))
+        decided = decide(run.counts)
         per = {k: v / max(1, len(subset)) for k, v in run.counters.items()}
         return outcome(decided, run.counts, chosen.labels) | {
             "subset_seed": self.seed, "indices": subset.tolist() if len(subset) < len(samples) else "all",

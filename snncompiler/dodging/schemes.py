@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 from snncompiler.sim.compare import decide
-from snncompiler.dodging.ann_train import ann_decisions, ann_scores, train_ann
+from snncompiler.dodging.ann_train import ann_scores, train_ann
 from snncompiler.dodging.baselines import build_ef_ann, build_est_ann
 from snncompiler.dodging.dataset import SampleSet
 from snncompiler.dodging.train import TrainConfig, TrainResult, output_counts, train
@@ -116,4 +116,4 @@ def float_decisions(scheme: str, model: nn.Module, samples: SampleSet,
         counts = output_counts(model, samples, window_ms, encoding=SPIKE_INPUT[scheme])
         return decide(counts), counts
     scores = ann_scores(model, samples, window_ms)
-    return ann_decisions(scores), scores
+    return decide(scores), scores
