@@ -31,8 +31,8 @@ from torch import nn
 
 from snncompiler.artifact import Build, load
 
-from snncompiler.dodging.dataset import SAMPLE_MS, SampleSet, load_set, synthesize_set
-from snncompiler.dodging.inputs import spike_encoding
+from snncompiler.dodging.dataset import SampleSet, load_set, synthesize_set
+from snncompiler.dodging.inputs import spike_encoding, window_events
 from snncompiler.dodging.shortcut import PositionClassifier
 from snncompiler.shipped import shipped_dir
 from snncompiler.sim.compare import decide
@@ -75,12 +75,9 @@ class SetResult:
 
 def window_set(samples: SampleSet, window_ms: float, use_kep: bool, seed: int = 0) -> SampleSet:
     """``samples`` cut to their last ``window_ms`` (timestamps kept), key events only with KEP."""
-    start_us = int(round((SAMPLE_MS - window_ms) * 1000))
     parts = []
     for index in range(len(samples)):
-        stream = samples.stream(index)
-        t = stream.events["t"]
-        stream = stream.with_events(stream.events[np.searchsorted(t, start_us):])
+        stream = window_events(samples, index, window_ms)
         if use_kep and len(stream.events):
             stream, _ = extract_key_events(stream, seed=seed + index)
         parts.append(stream.events)
