@@ -146,10 +146,28 @@ def test_simulate_export_and_compile_refuse_hostile_outputs_first(tmp_path, tiny
 
 # --- kill -9 -------------------------------------------------------------------------------
 
-def _spawn_compile(model: Path, out: Path) -> subprocess.Popen:
+#: Runs ``snnc compile`` with the move of its finished temporary folder into place replaced by
+#: a wait: the build is whole in ``.NAME.tmp-PID-*``, the ready file says so, and the signal
+#: always lands mid-emit (a poll for a folder that lives a few milliseconds can miss it).
+_HELD_COMPILE = """
+import sys, time
+from pathlib import Path
+import snncompiler.artifact.io as artifact_io
+from snncompiler.cli import main
+
+def hold(staged, dest):
+    Path(sys.argv[1]).write_text(str(staged))
+    time.sleep(600)
+
+artifact_io._replace_directory = hold
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def _spawn_held_compile(model: Path, out: Path, ready: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
-    return subprocess.Popen([sys.executable, "-m", "snncompiler.cli", "compile", str(model),
-                             "--target", "kapoho-bay", "-o", str(out)], env=env,
+    return subprocess.Popen([sys.executable, "-c", _HELD_COMPILE, str(ready), "compile",
+                             str(model), "--target", "kapoho-bay", "-o", str(out)], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -161,14 +179,15 @@ def _temporaries(out: Path) -> list[str]:
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGKILL, signal.SIGTERM])
 def test_a_compile_killed_mid_emit_leaves_nothing_the_next_compile_keeps(tmp_path, sig):
-    """Kill DodgeNet's compile as soon as its temporary build folder appears; the output is
-    absent or whole, and the next compile to the same output sweeps the dead temporaries."""
-    model, out = REPO / "models" / "dodgenet.py", tmp_path / "build"
-    proc = _spawn_compile(model, out)
+    """Kill DodgeNet's compile while its whole build sits in the temporary folder; the output
+    is absent or whole, and the next compile to the same output sweeps the dead temporaries."""
+    model, out, ready = REPO / "models" / "dodgenet.py", tmp_path / "build", tmp_path / "ready"
+    proc = _spawn_held_compile(model, out, ready)
     deadline = time.monotonic() + 300
-    while proc.poll() is None and not _temporaries(out) and time.monotonic() < deadline:
-        time.sleep(0.005)
-    assert _temporaries(out), "the compile ended before its temporary folder was seen"
+    while proc.poll() is None and not ready.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert ready.exists(), f"the compile ended (rc {proc.poll()}) before it emitted its build"
+    assert _temporaries(out), "the temporary folder the compile emitted into is missing"
     proc.send_signal(sig)
     proc.wait(timeout=60)
     assert _temporaries(out), "a killed process cannot clean up: its temporary stays behind"
