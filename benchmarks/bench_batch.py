@@ -1,6 +1,6 @@
 """Batch mode: ``snnc eval`` and ``snnc dataset synth`` work on 1 vs ``--jobs`` processes.
 
-    .venv/bin/python benchmarks/bench_batch.py [--jobs 2] [--n 24]
+    .venv/bin/python benchmarks/bench_batch.py [--jobs 2] [--n 96]
 
 Times, in one process, the evaluation of the shipped DodgeNet (compiled for Kapoho Bay) on
 four synthetic sets of ``--n`` samples at W = 100 ms without KEP, chip only
@@ -8,7 +8,8 @@ four synthetic sets of ``--n`` samples at W = 100 ms without KEP, chip only
 sets (:func:`snncompiler.dodging.dataset.synthesize_sets`), first on one process (the
 baseline) and then on ``--jobs`` worker processes, whose start-up (a fresh interpreter
 importing the package, loading the build) is inside the timed region. Prints the speed-up
-and whether the results are identical.
+and whether the results are identical. The evaluation is imported only where it runs: a
+``spawn`` worker re-imports this script, and the renderers need no torch.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from pathlib import Path
 import numpy as np
 
 from snncompiler.dodging.dataset import synthesize_sets
-from snncompiler.dodging.evaluate import EvalTask, compile_dodgenet, evaluate_tasks, shipped_weights
 
 SETS = ("ball_indoor_normal", "ball_indoor_low", "human_indoor_normal", "human_outdoor_low")
 
@@ -35,8 +35,9 @@ def timed(fn):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--n", type=int, default=24, help="samples per set")
+    parser.add_argument("--n", type=int, default=96, help="samples per set")
     args = parser.parse_args()
+    from snncompiler.dodging.evaluate import EvalTask, compile_dodgenet, evaluate_tasks, shipped_weights
     weights = shipped_weights(100)
     with tempfile.TemporaryDirectory() as tmp:
         build_dir = Path(tmp) / "build"

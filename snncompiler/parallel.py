@@ -5,7 +5,8 @@ with ``jobs > 1`` the items go to ``jobs`` worker processes (``spawn``: a worker
 fresh interpreter, so no thread or lock state is inherited) and the results come back in item
 order. Every item must carry its own seed, so that the results are bit for bit those of
 ``jobs = 1``. ``initializer(*initargs)`` runs once per worker (to load what every item
-needs, such as a build); with ``jobs = 1`` it runs once in this process.
+needs, such as a build); with ``jobs = 1`` it runs once in this process. ``progress(done,
+total)`` is called in this process as each result arrives, in item order.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ def check_jobs(jobs: int) -> int:
 
 
 def ordered_map(fn: Callable[[Item], Result], items: Iterable[Item], jobs: int,
-                initializer: Callable[..., Any] | None = None, initargs: tuple = ()) -> list[Result]:
+                initializer: Callable[..., Any] | None = None, initargs: tuple = (),
+                progress: Callable[[int, int], None] | None = None) -> list[Result]:
     """``[fn(x) for x in items]`` on ``jobs`` processes, in item order (module docstring).
 
     ``fn`` and ``initializer`` must be module-level functions and items and results
@@ -39,8 +41,18 @@ def ordered_map(fn: Callable[[Item], Result], items: Iterable[Item], jobs: int,
     if check_jobs(jobs) == 1 or len(items) <= 1:
         if initializer is not None:
             initializer(*initargs)
-        return [fn(item) for item in items]
+        return _collect(map(fn, items), len(items), progress)
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=context,
                              initializer=initializer, initargs=initargs) as pool:
-        return list(pool.map(fn, items))
+        return _collect(pool.map(fn, items), len(items), progress)
+
+
+def _collect(results: Iterable[Result], total: int,
+             progress: Callable[[int, int], None] | None) -> list[Result]:
+    collected = []
+    for result in results:
+        collected.append(result)
+        if progress is not None:
+            progress(len(collected), total)
+    return collected

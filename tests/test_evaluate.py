@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -73,6 +74,27 @@ def test_eval_command_writes_table_plot_and_json(weights, tmp_path, capsys):
     assert len(rows) == 1 and rows[0]["kep"] is True and rows[0]["n_samples"] == 2
     assert (tmp_path / "ev" / "eval.png").stat().st_size > 1000
     assert "| ball_indoor_normal | 30 | yes | 2 |" in capsys.readouterr().out
+
+
+def test_a_set_cut_into_chunks_scores_as_the_whole_set(weights, compiled, monkeypatch):
+    """Five samples in chunks of two, KEP on (each chunk seeds KEP by its samples' index in the
+    whole set, and renders only its own samples): merged, the chunks give the whole set's result."""
+    from snncompiler.dodging import evaluate
+    samples = synthesize_set("ball_indoor_normal", 5, seed=4)
+    whole = evaluate_set(compiled.program, None, samples, 30, use_kep=True, seed=4,
+                         drain_steps=compiled.drain_steps)
+    monkeypatch.setattr(evaluate, "CHUNK_SAMPLES", 2)
+    task = evaluate.EvalTask(Path("the-build"), weights, "ball_indoor_normal", 30, True, False,
+                             None, None, 5, 4)
+    assert [(c.start, c.stop) for c in evaluate.chunks(task)] == [(0, 2), (2, 4), (4, 5)]
+    seen = []
+    [merged] = evaluate.evaluate_tasks([task], 1, {Path("the-build"): compiled},
+                                       progress=lambda done, total: seen.append((done, total)))
+    assert seen == [(1, 3), (2, 3), (3, 3)]
+    assert np.array_equal(merged.chip_counts, whole.chip_counts)
+    for key in ("n_samples", "chip_success", "mean_events_raw", "mean_events_used"):
+        assert getattr(merged, key) == getattr(whole, key), key
+    assert merged.energy_uj == pytest.approx(whole.energy_uj, rel=1e-12)
 
 
 @pytest.mark.slow

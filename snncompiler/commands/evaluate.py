@@ -9,8 +9,8 @@ from pathlib import Path
 
 from snncompiler.commands import SEED, add_format_option, count, print_json
 from snncompiler.dodging.dataset import SET_NAMES, TRAIN_SET, load_set, synthesize_set
-from snncompiler.dodging.evaluate import (EvalTask, compile_dodgenet, evaluate_tasks,
-                                          shipped_weights, window_set)
+from snncompiler.dodging.evaluate import (CHUNK_SAMPLES, EvalTask, compile_dodgenet,
+                                          evaluate_tasks, shipped_weights, window_set)
 from snncompiler.dodging.shortcut import fit_position_classifier
 from snncompiler.errors import ConfigError
 from snncompiler.dodging.figures import plot_results, result_table
@@ -44,6 +44,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def show_chunks(done: int, total: int) -> None:
+    print(f"\r[snnc] evaluated {done}/{total} chunks of up to {CHUNK_SAMPLES} samples",
+          end="\n" if done == total else "", file=sys.stderr, flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
     out = check_output_dir(args.output, "the evaluation")
     out.mkdir(parents=True, exist_ok=True)
@@ -63,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         tasks += [EvalTask(build_dir, weights, name, window, kep, not args.no_float, data, args.n,
                            args.synth or args.n or 40, args.seed, shortcut)
                   for name in args.sets for kep in kep_modes]
-    results = evaluate_tasks(tasks, args.jobs, compiled)
+    results = evaluate_tasks(tasks, args.jobs, compiled, progress=show_chunks)
     for task, result in zip(tasks, results):
         progress(f"[snnc] {task.set_name} W={task.window_ms} KEP={'on' if task.kep else 'off'}: "
                  f"chip {100 * result.chip_success:.1f}% ({task.weights.name}), position-only "

@@ -165,11 +165,14 @@ def _assemble(name: str, labels: np.ndarray, rendered: list[tuple[np.ndarray, in
 
 def synthesize_set(name: str, n: int, seed: int, duration_ms: float = SAMPLE_MS,
                    progress: Callable[[int], None] | None = None, jobs: int = 1,
-                   scenario: str = SCENARIOS[0]) -> SampleSet:
+                   scenario: str = SCENARIOS[0], indices: range | None = None) -> SampleSet:
     """Render the ``n`` samples of set ``name`` in ``scenario`` (see the module docstring for
     seeds; :data:`~snncompiler.events.synthetic.SCENARIOS`) on ``jobs`` processes;
-    ``progress`` is called after each sample when ``jobs`` is 1."""
+    ``progress`` is called after each sample when ``jobs`` is 1. ``indices``: render only
+    those samples of the ``n`` (each is the same as in the whole set)."""
     labels, jobs_list = _set_jobs(name, n, seed, duration_ms, scenario)
+    if indices is not None:
+        labels, jobs_list = labels[indices.start:indices.stop], jobs_list[indices.start:indices.stop]
     if check_jobs(jobs) > 1:
         return _assemble(name, labels, ordered_map(_render, jobs_list, jobs))
     rendered = []

@@ -17,13 +17,17 @@ is a failure. The energy estimate uses the reference simulator's counters. With 
 scored by the position-only shortcut check (above 60%: the set leaks position).
 
 Many evaluations (:class:`EvalTask`: set x window x KEP) run on ``jobs`` processes with
-:func:`evaluate_tasks`; each task is seeded by itself and torch runs on one thread in every
-process, so the results are bit for bit those of ``jobs = 1``.
+:func:`evaluate_tasks`. Each task is cut into chunks of :data:`CHUNK_SAMPLES` samples, the
+unit a process takes (so sets of unequal cost spread evenly), and the chunks' results are
+merged (:func:`merge_results`: success rates and event means from their integer totals). A
+chunk is seeded by the global index of its samples (KEP seed ``seed + index``), the chunks are
+the same for every ``jobs`` and torch runs on one thread in every process, so the results are
+bit for bit those of ``jobs = 1``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -232,10 +236,18 @@ class EvalTask:
     n_synth: int
     seed: int
     shortcut: PositionClassifier | None = None
+    start: int = 0
+    stop: int | None = None
+    """Evaluate only samples ``[start, stop)`` of the set (None: to its end): one chunk."""
 
+
+#: Samples per chunk of a task (a multiple of the chip batch of :func:`chip_run`).
+CHUNK_SAMPLES = 64
 
 #: Per process: build folder -> its network (the float model only when asked for), loaded once.
 _NETWORKS: dict[Path, CompiledNetwork] = {}
+#: Per process: (data folder, set) -> the set as read, so a process reads each file once.
+_SETS: dict[tuple[Path, str], SampleSet] = {}
 
 
 def _single_thread(networks: dict[Path, CompiledNetwork]) -> None:
@@ -254,28 +266,84 @@ def _network(task: EvalTask) -> CompiledNetwork:
     return _NETWORKS[task.build_dir]
 
 
+def _read_set(data: Path, name: str) -> SampleSet:
+    if (data, name) not in _SETS:
+        _SETS[(data, name)] = load_set(data, name)
+    return _SETS[(data, name)]
+
+
+def task_size(task: EvalTask) -> int:
+    """How many samples the whole task (all its chunks) evaluates."""
+    if task.data is None:
+        return task.n_synth
+    available = len(_read_set(task.data, task.set_name))
+    return min(task.n, available) if task.n else available
+
+
 def task_samples(task: EvalTask) -> SampleSet:
-    """The samples a task evaluates (see :class:`EvalTask`)."""
+    """The samples a task evaluates (see :class:`EvalTask`), only ``[start, stop)``."""
+    chunk = range(task.start, task_size(task) if task.stop is None else task.stop)
     if task.data is not None:
-        samples = load_set(task.data, task.set_name)
-        return samples.subset(range(min(task.n, len(samples)))) if task.n else samples
-    return synthesize_set(task.set_name, task.n_synth, task.seed)
+        return _read_set(task.data, task.set_name).subset(np.arange(chunk.start, chunk.stop))
+    return synthesize_set(task.set_name, task.n_synth, task.seed, indices=chunk)
 
 
 def run_task(task: EvalTask) -> SetResult:
-    """Evaluate one task (in whichever process holds it)."""
+    """Evaluate one task or chunk (in whichever process holds it); KEP is seeded by each
+    sample's index in the whole set."""
     network = _network(task)
     return evaluate_set(network.program, network.model if task.with_float else None,
-                        task_samples(task), task.window_ms, task.kep, task.seed, task.shortcut,
-                        drain_steps=network.drain_steps)
+                        task_samples(task), task.window_ms, task.kep, task.seed + task.start,
+                        task.shortcut, drain_steps=network.drain_steps)
+
+
+def chunks(task: EvalTask) -> list[EvalTask]:
+    """``task`` cut into consecutive chunks of at most :data:`CHUNK_SAMPLES` samples."""
+    size = task_size(task)
+    return [replace(task, start=start, stop=min(start + CHUNK_SAMPLES, size))
+            for start in range(0, size, CHUNK_SAMPLES)] or [task]
+
+
+def _total(parts: list[SetResult], rate) -> float | None:
+    """Sample-weighted mean of ``rate(part)`` over the parts; a rate that is a share of samples
+    (or a mean of integers) is summed as the integer total it stands for."""
+    values = [rate(part) for part in parts]
+    if any(value is None for value in values):
+        return None
+    return sum(round(v * p.n_samples) for v, p in zip(values, parts)) / sum(p.n_samples for p in parts)
+
+
+def merge_results(parts: list[SetResult]) -> SetResult:
+    """One :class:`SetResult` of the consecutive chunks ``parts`` of a set."""
+    if len(parts) == 1:
+        return parts[0]
+    n = sum(part.n_samples for part in parts)
+    energy = sum(part.energy_uj * part.n_samples for part in parts) / n
+    return replace(parts[0], n_samples=n,
+                   chip_success=_total(parts, lambda r: r.chip_success),
+                   float_success=_total(parts, lambda r: r.float_success),
+                   chip_float_agreement=_total(parts, lambda r: r.chip_float_agreement),
+                   mean_events_raw=_total(parts, lambda r: r.mean_events_raw),
+                   mean_events_used=_total(parts, lambda r: r.mean_events_used),
+                   energy_uj=energy, chip_counts=np.concatenate([p.chip_counts for p in parts]),
+                   position_only_success=_total(parts, lambda r: r.position_only_success))
 
 
 def evaluate_tasks(tasks: list[EvalTask], jobs: int,
-                   compiled: dict[Path, CompiledNetwork] | None = None) -> list[SetResult]:
+                   compiled: dict[Path, CompiledNetwork] | None = None,
+                   progress=None) -> list[SetResult]:
     """Every task's result, in task order, on ``jobs`` processes (module docstring).
 
     ``compiled`` (build folder -> network) saves this process from re-loading builds it
-    has just made; workers load each build once from its folder.
+    has just made; workers load each build once from its folder. ``progress(done, total)``
+    after each chunk.
     """
-    return ordered_map(run_task, tasks, jobs, initializer=_single_thread,
-                       initargs=(dict(compiled or {}) if jobs == 1 else {},))
+    pieces = [chunks(task) for task in tasks]
+    results = ordered_map(run_task, [chunk for chunk_list in pieces for chunk in chunk_list], jobs,
+                          initializer=_single_thread,
+                          initargs=(dict(compiled or {}) if jobs == 1 else {},), progress=progress)
+    merged, start = [], 0
+    for chunk_list in pieces:
+        merged.append(merge_results(results[start:start + len(chunk_list)]))
+        start += len(chunk_list)
+    return merged
