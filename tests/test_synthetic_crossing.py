@@ -139,17 +139,19 @@ def test_crossing_sample_is_seeded_and_reproducible():
 
 
 def test_rendered_object_events_drift_with_the_label():
-    # The object's events (background is flat, lit outdoors: no flicker, no edges) move
-    # left to right for label 0: mean x of the last 20 ms minus the first 20 ms.
-    for i in range(6):
+    # The events move left to right for label 0: median x of the last 20 ms minus that of the
+    # first 20 ms, lit outdoors (no flicker). Noise, hot pixels, the distractor and the
+    # slowest balls (7 px in 80 ms) can hide a drift, so the sign must hold on 90% of samples.
+    agree = []
+    for i in range(12):
         for side in (-1, 1):
             s = render_sample(np.random.default_rng([6, i]), "ball", side,
                               LIGHTINGS["outdoor_normal"])
             ev = s.stream.events
             early, late = ev[ev["t"] < 20_000], ev[ev["t"] >= 80_000]
-            if len(early) > 30 and len(late) > 30:
-                drift = float(np.median(late["x"]) - np.median(early["x"]))
-                assert np.sign(drift) == -side or abs(drift) < 3
+            assert len(early) > 30 and len(late) > 30
+            agree.append(np.sign(np.median(late["x"]) - np.median(early["x"])) == -side)
+    assert np.mean(agree) >= 0.9, agree
 
 
 def test_unknown_scenario_is_refused():

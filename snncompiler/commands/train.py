@@ -10,6 +10,7 @@ from pathlib import Path
 from snncompiler.commands import FRACTION, SEED, add_format_option, bounded, count, print_json
 from snncompiler.dodging.dataset import TRAIN_SET, load_set
 from snncompiler.dodging.actions import DESIRED_COUNTS
+from snncompiler.dodging.motion_init import INITS
 from snncompiler.dodging.schemes import SCHEMES, is_spiking, load_dodgenet_module, train_scheme
 from snncompiler.dodging.train import TrainConfig
 from snncompiler.errors import ConfigError
@@ -53,6 +54,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="probability that a training sample's window is replaced by its "
                              "key events (KEP, as deployed), drawn per epoch and sample "
                              "(default 0: raw windows only)")
+    parser.add_argument("--init", choices=INITS, default=TrainConfig.init,
+                        help="start of the spiking schemes: motion (the first convolution as "
+                             "opponent direction detectors, dodging/motion_init.py) or random "
+                             "(default motion)")
     parser.add_argument("--threads", type=count(1024), default=None,
                         help="torch CPU threads (default: torch's choice; 1 is fastest on a "
                              "machine shared with other jobs)")
@@ -67,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = TrainConfig(window_ms=args.window, epochs=args.epochs, batch=args.batch,
                          lr=args.lr, seed=args.seed, n_train=args.n_train,
-                         kep_fraction=args.kep_fraction)
+                         kep_fraction=args.kep_fraction, init=args.init)
     summary_path = args.output.with_suffix(".json")
     for path in (args.output, summary_path):  # before any work
         check_output_file(path, "the training output")

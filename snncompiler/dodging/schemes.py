@@ -32,6 +32,7 @@ from snncompiler.sim.compare import decide
 from snncompiler.dodging.ann_train import ann_scores, train_ann
 from snncompiler.dodging.baselines import build_ef_ann, build_est_ann
 from snncompiler.dodging.dataset import SampleSet
+from snncompiler.dodging.motion_init import check_init, initialise_motion
 from snncompiler.dodging.train import TrainConfig, TrainResult, output_counts, train
 from snncompiler.errors import ConfigError
 from snncompiler.frontends.model_files import load_state_dict
@@ -87,6 +88,8 @@ def train_scheme(scheme: str, samples: SampleSet, config: TrainConfig,
     model = build_model(scheme, config.seed)
     if is_spiking(scheme):
         config = replace(config, input=SPIKE_INPUT[scheme])
+        if check_init(config.init) == "motion":
+            initialise_motion(model)
         return model, train(model, samples, config, checkpoint_dir, verbose, save_state)
     if config.kep_fraction:
         raise ConfigError(f"--kep-fraction applies to the spiking schemes, not to {scheme}")

@@ -33,9 +33,10 @@ sparser; (2) shot noise jitters crossings; (3) background activity grows as
 (:func:`~snncompiler.events.synthetic_scene.random_object`) were tuned by hand on runs of
 20-30 samples per condition (then checked on 800-sample sets) until a 100 ms sample held on
 average about 1765 events for a ball and 3345 for a human over the eight test sets (the
-paper's averages, section III-B; reached: 1742 and 3416) and low light kept 45-70% of the
-object events with 5-7 times the noise of normal light; the figures per set are in
-models/dodgenet_training.md.
+paper's averages, section III-B; reached in ``looming``: 1742 and 3416; in ``crossing``,
+with balls of 3-5.6 cm radius, 800 samples per set, seed 0: 1917 and 3767) and low light
+kept 45-70% of the object events with 5-7 times the noise of normal light; the figures per
+set are in models/dodgenet_training.md.
 
 Rendering goes one frame step (``frame_us`` = 2 ms; crossing times are interpolated inside
 it) at a time and touches only the pixels the object covers in that frame or the one before;

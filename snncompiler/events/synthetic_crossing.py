@@ -59,7 +59,7 @@ class CrossingParams:
 
     ball_speed_px_s: tuple[float, float] = (90.0, 1200.0)  # log-uniform
     ball_depth_m: tuple[float, float] = (1.6, 3.0)
-    ball_radius_m: tuple[float, float] = (0.04, 0.08)
+    ball_radius_m: tuple[float, float] = (0.03, 0.056)
     ball_approach_m_s: tuple[float, float] = (1.0, 4.0)
     ball_vertical_px_s: float = 150.0  # w uniform in +- this
     human_lateral_m_s: tuple[float, float] = (0.5, 1.5)
