@@ -7,16 +7,27 @@ order. Every item must carry its own seed, so that the results are bit for bit t
 ``jobs = 1``. ``initializer(*initargs)`` runs once per worker (to load what every item
 needs, such as a build); with ``jobs = 1`` it runs once in this process. ``progress(done,
 total)`` is called in this process as each result arrives, in item order.
+
+Workers start with one thread in each BLAS / OpenMP pool (:data:`WORKER_THREADS`): the
+processes already share out the cores, and numpy's OpenBLAS otherwise starts a thread per
+core in every process, which spin beside the other process (rendering a set on one process
+took 157% CPU for the same wall time as with one thread, and two such processes gained
+only 1.17x).
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
 from snncompiler.errors import ConfigError
+
+#: Thread counts of the BLAS / OpenMP pools in a worker process.
+WORKER_THREADS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 Item = TypeVar("Item")
 Result = TypeVar("Result")
@@ -43,9 +54,26 @@ def ordered_map(fn: Callable[[Item], Result], items: Iterable[Item], jobs: int,
             initializer(*initargs)
         return _collect(map(fn, items), len(items), progress)
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=context,
-                             initializer=initializer, initargs=initargs) as pool:
+    with _environment(WORKER_THREADS), ProcessPoolExecutor(
+            max_workers=min(jobs, len(items)), mp_context=context, initializer=initializer,
+            initargs=initargs) as pool:
         return _collect(pool.map(fn, items), len(items), progress)
+
+
+@contextlib.contextmanager
+def _environment(values: dict[str, str]):
+    """``os.environ`` with ``values`` set (the workers spawned inside inherit them), restored
+    afterwards."""
+    saved = {key: os.environ.get(key) for key in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 def _collect(results: Iterable[Result], total: int,

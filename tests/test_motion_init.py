@@ -60,4 +60,4 @@ def test_a_network_without_a_convolution_is_refused():
         first_convolution(nn.Sequential(nn.Linear(3, 2)))
     with pytest.raises(ConfigError, match="two columns"):
         motion_kernels(2, 1, (3, 1))
-    assert INITS == ("motion", "random")
+    assert INITS == ("random", "motion")

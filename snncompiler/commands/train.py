@@ -55,9 +55,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "key events (KEP, as deployed), drawn per epoch and sample "
                              "(default 0: raw windows only)")
     parser.add_argument("--init", choices=INITS, default=TrainConfig.init,
-                        help="start of the spiking schemes: motion (the first convolution as "
-                             "opponent direction detectors, dodging/motion_init.py) or random "
-                             "(default motion)")
+                        help="start of the spiking schemes: random (torch's, as the paper; "
+                             "the default) or motion (the first convolution as opponent "
+                             "direction detectors, dodging/motion_init.py)")
     parser.add_argument("--threads", type=count(1024), default=None,
                         help="torch CPU threads (default: torch's choice; 1 is fastest on a "
                              "machine shared with other jobs)")

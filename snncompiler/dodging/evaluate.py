@@ -27,11 +27,12 @@ bit for bit those of ``jobs = 1``.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from torch import nn
 
 from snncompiler.artifact import Build, load
 
@@ -40,16 +41,16 @@ from snncompiler.dodging.inputs import spike_encoding, window_events
 from snncompiler.dodging.shortcut import PositionClassifier
 from snncompiler.shipped import shipped_dir
 from snncompiler.sim.compare import decide
-from snncompiler.dodging.train import count_spiking_layers, output_counts
 from snncompiler.errors import ConfigError
 from snncompiler.ir.event_map import input_address
 from snncompiler.events.kep import extract_key_events
-from snncompiler.frontends.model_files import load_model
 from snncompiler.parallel import ordered_map
 from snncompiler.sim.energy import EnergyEstimate, estimate
-from snncompiler.pipeline import compile_recipe
 from snncompiler.recipe import resolve_recipe
 from snncompiler.sim.reference import ReferenceProgram, load_program, simulate_addresses
+
+if TYPE_CHECKING:  # torch is imported only where a float model or a compile is asked for, so a
+    from torch import nn  # worker that runs the chip alone starts without it
 
 
 @dataclass(frozen=True)
@@ -157,6 +158,7 @@ def evaluate_set(program: ReferenceProgram, model: nn.Module | None, samples: Sa
     chip_decision = decide(counts)
     float_success = agreement = None
     if model is not None:
+        from snncompiler.dodging.train import count_spiking_layers, output_counts
         if count_spiking_layers(model) != n_layers:
             raise ConfigError(f"the float model has {count_spiking_layers(model)} spiking layers, "
                               f"the build {n_layers}",
@@ -211,6 +213,7 @@ def compile_dodgenet(weights: Path, target: str, output: Path,
     if not weights.is_file():
         raise ConfigError(f"no trained weights at {weights}",
                           ["train them with `snnc train` or pass --weights"])
+    from snncompiler.pipeline import compile_recipe
     recipe = resolve_recipe(None, {"model": str(DEFINITION), "weights": str(weights),
                                    "target": target, "output": str(output)})
     outcome = compile_recipe(recipe, progress=progress)
@@ -250,18 +253,23 @@ _NETWORKS: dict[Path, CompiledNetwork] = {}
 _SETS: dict[tuple[Path, str], SampleSet] = {}
 
 
-def _single_thread(networks: dict[Path, CompiledNetwork]) -> None:
-    """Worker set-up: torch on one thread (so float results do not depend on ``jobs``) and
-    the networks the parent already holds (empty in a fresh worker)."""
-    import torch
-    torch.set_num_threads(1)
+def _worker_setup(networks: dict[Path, CompiledNetwork]) -> None:
+    """Worker set-up: the networks the parent already holds (empty in a fresh worker), and
+    torch on one thread if it is loaded (so float results do not depend on ``jobs``)."""
     _NETWORKS.update(networks)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
 
 
 def _network(task: EvalTask) -> CompiledNetwork:
     if task.build_dir not in _NETWORKS:
         build = load(task.build_dir)
-        model = load_model(DEFINITION, weights=task.weights).module if task.with_float else None
+        model = None
+        if task.with_float:
+            import torch
+            from snncompiler.frontends.model_files import load_model
+            torch.set_num_threads(1)
+            model = load_model(DEFINITION, weights=task.weights).module
         _NETWORKS[task.build_dir] = CompiledNetwork(build, load_program(build.tables, build.target), model)
     return _NETWORKS[task.build_dir]
 
@@ -340,7 +348,7 @@ def evaluate_tasks(tasks: list[EvalTask], jobs: int,
     """
     pieces = [chunks(task) for task in tasks]
     results = ordered_map(run_task, [chunk for chunk_list in pieces for chunk in chunk_list], jobs,
-                          initializer=_single_thread,
+                          initializer=_worker_setup,
                           initargs=(dict(compiled or {}) if jobs == 1 else {},), progress=progress)
     merged, start = [], 0
     for chunk_list in pieces:

@@ -22,6 +22,15 @@ alone decides 81% (W = 50) and 91% (W = 100) of the crossing balls, untrained.
 convolution such an opponent pair (rows and gains cycling through :data:`DETECTORS`) on top
 of a ``noise``-scaled copy of its random initialisation; training then adapts everything.
 The other layers keep their random start.
+
+**What it buys, measured** (crossing data, 400 training and 400 test windows of indoor
+balls, a logistic regression on each layer's per-channel spike totals of the untrained
+network): conv1 decides 77% (W = 50) and 87% (W = 100) of the test windows from this start,
+74% and 81.5% from the random one. The fixed average pools lose much of it on the way up
+(W = 50, this start: pool2 68%, conv2 67.5%, pool3 64%; fc1's 512 counts 54%), and in runs of
+up to 8 epochs on 800-4,000 samples training from either start stayed near the loss'
+symmetric point (models/dodgenet_training.md). So it is an option (``snnc train --init
+motion``), not the default.
 """
 
 from __future__ import annotations
@@ -37,8 +46,8 @@ DETECTORS = (((1,), 1.0, 2.0), ((0,), 1.0, 2.0), ((2,), 1.0, 2.0),
              ((1,), 0.5, 1.0), ((0,), 0.5, 1.0), ((2,), 0.5, 1.0),
              ((0, 1, 2), 0.35, 0.7), ((0, 1, 2), 0.7, 1.4))
 
-#: Training start of the spiking schemes: ``motion`` (this module) or ``random``.
-INITS = ("motion", "random")
+#: Training start of the spiking schemes: ``random`` (torch's) or ``motion`` (this module).
+INITS = ("random", "motion")
 
 
 def check_init(init: str) -> str:

@@ -59,7 +59,7 @@ class TrainConfig:
     n_train: int | None = None  # use only the first n training samples (None: all)
     kep_fraction: float = 0.0  # probability that a sample trains on its key events (KEP)
     input: str = "events"  # spike encoding of a window (dodging.inputs.SPIKE_ENCODINGS)
-    init: str = "motion"  # start of the spiking schemes (dodging.motion_init.INITS)
+    init: str = "random"  # start of the spiking schemes (dodging.motion_init.INITS)
 
 
 @dataclass
