@@ -116,7 +116,7 @@ def _loss_falls(tiny_set, scheme: str, epochs: int, lr: float) -> None:
 @pytest.mark.parametrize("scheme", ["ef-ann", "est-ann"])
 def test_each_float_scheme_trains_and_its_loss_falls(tiny_set, scheme, monkeypatch):
     monkeypatch.setattr("snncompiler.dodging.baselines.EST_FIT_STEPS", 20)  # a rough start
-    _loss_falls(tiny_set, scheme, epochs=8, lr=1e-2)
+    _loss_falls(tiny_set, scheme, epochs=8, lr=3e-3)
 
 
 @pytest.mark.slow
