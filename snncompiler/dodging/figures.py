@@ -20,11 +20,8 @@ import numpy as np  # noqa: E402
 
 from snncompiler.dodging.evaluate import SetResult  # noqa: E402
 from snncompiler.dodging.shortcut import LEAK_LIMIT  # noqa: E402
+from snncompiler.report import paper  # noqa: E402
 
-#: (set, window) -> paper success rate, where DESIGN gives it.
-PAPER_SUCCESS = {("ball_indoor_normal", 100): 0.98}
-#: object kind -> (events before, after KEP, kept fraction) from the paper.
-PAPER_KEP = {"ball": (1765, 529, 0.299), "human": (3345, 585, 0.1749)}
 
 
 def _pct(value: float | None) -> str:
@@ -44,11 +41,11 @@ def result_table(results: Sequence[SetResult]) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         kept = r.mean_events_used / r.mean_events_raw if r.mean_events_raw else 0.0
-        paper = PAPER_SUCCESS.get((r.set_name, r.window_ms))
+        published = paper.SUCCESS.get(("ours", r.set_name, r.window_ms))
         lines.append(f"| {r.set_name} | {r.window_ms} | {'yes' if r.kep else 'no'} | {r.n_samples} | "
                      f"{_pct(r.chip_success)} | {_pct(r.float_success)} | {_pct(r.chip_float_agreement)} | "
                      f"{r.mean_events_raw:.0f} | {r.mean_events_used:.0f} | {100 * kept:.1f} | "
-                     f"{r.energy_uj:.1f} | {_position(r.position_only_success)} | {_pct(paper)} |")
+                     f"{r.energy_uj:.1f} | {_position(r.position_only_success)} | {_pct(published)} |")
     lines.append("")
     leaks = sorted({(r.set_name, r.window_ms) for r in results
                     if r.position_only_success is not None and r.position_only_success > LEAK_LIMIT})
@@ -57,7 +54,7 @@ def result_table(results: Sequence[SetResult]) -> str:
                      f"{100 * LEAK_LIMIT:.0f}%): " + ", ".join(f"{s} at W = {w}" for s, w in leaks))
         lines.append("")
     lines.append("Paper (DESIGN section 5): 98.00% on indoor normal-light balls; KEP keeps "
-                 + "; ".join(f"{k} {b} -> {a} events ({100 * f:.2f}%)" for k, (b, a, f) in PAPER_KEP.items()))
+                 + "; ".join(f"{k} {b} -> {a} events ({100 * f:.2f}%)" for k, (b, a, f) in paper.KEP.items()))
     return "\n".join(lines)
 
 

@@ -16,24 +16,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 LABELS = {"ours": "Ours", "ef-snn": "EF-SNN", "ef-ann": "EF-ANN", "est-ann": "EST-ANN"}
-#: (scheme, set, window) -> the paper's success rate (DESIGN section 5; Fig. 6 and Table 4).
-PAPER_SUCCESS = {("ours", "ball_indoor_normal", 30): 0.9725,
-                 ("ours", "ball_indoor_normal", 50): 0.98,
-                 ("ours", "ball_indoor_normal", 100): 0.98,
-                 ("ef-snn", "ball_indoor_low", None): 0.8975}
-#: The paper's Table 4 range for ours over the eight sets.
-PAPER_OURS_RANGE = (0.9725, 0.9825)
-#: object -> (events per sample, after KEP) in the paper's Table 5.
-PAPER_KEP = {"ball": (1765, 529), "human": (3345, 585)}
-PAPER_KEP_MAX_LOSS = 0.0075
-#: The paper's Table 6: (scheme, platform) -> (inferences/s, mJ per inference).
-PAPER_TABLE6 = {("ours", "Kapoho Bay"): (122, 1.39), ("ef-snn", "Kapoho Bay"): (2, 85.0),
-                ("ef-ann", "RTX 4090"): (1179, 36.47), ("est-ann", "RTX 4090"): (286, 150.35),
-                ("ef-ann", "Jetson Orin NX 25 W"): (369, 10.76),
-                ("est-ann", "Jetson Orin NX 25 W"): (83, 50.08),
-                ("ef-ann", "Jetson Orin NX 10 W"): (244, 6.68),
-                ("est-ann", "Jetson Orin NX 10 W"): (59, 32.31)}
-PAPER_RATIO = 1.39 / 85.0 - 1.0  # -98.36%
+from snncompiler.report.paper import KEP as PAPER_KEP  # noqa: E402
+from snncompiler.report.paper import KEP_MAX_LOSS as PAPER_KEP_MAX_LOSS  # noqa: E402
+from snncompiler.report.paper import OURS_RANGE as PAPER_OURS_RANGE  # noqa: E402
+from snncompiler.report.paper import SUCCESS as PAPER_SUCCESS  # noqa: E402
+from snncompiler.report.paper import TABLE6 as PAPER_TABLE6  # noqa: E402
+
+#: Ours against EF-SNN on Kapoho Bay in the paper's Table 6, energy per inference: -98.36%.
+PAPER_RATIO = PAPER_TABLE6[("ours", "Kapoho Bay")][1] / PAPER_TABLE6[("ef-snn", "Kapoho Bay")][1] - 1.0
 
 
 def _pct(value: float | None) -> str:
