@@ -98,8 +98,11 @@ def test_a_set_cut_into_chunks_scores_as_the_whole_set(weights, compiled, monkey
 
 
 @pytest.mark.slow
-def test_eval_on_two_jobs_equals_one_job_bit_for_bit(weights, tmp_path):
-    """Two sets x two KEP modes on 2 worker processes: eval.json byte-identical to --jobs 1."""
+def test_eval_on_two_jobs_equals_one_job_bit_for_bit(weights, tmp_path, monkeypatch):
+    """Two sets x two KEP modes, each cut into one-sample chunks (the parent cuts them, so the
+    chunks of a set land on both workers): eval.json byte-identical to --jobs 1."""
+    from snncompiler.dodging import evaluate
+    monkeypatch.setattr(evaluate, "CHUNK_SAMPLES", 1)
     common = ["eval", "--synth", "2", "--sets", "ball_indoor_normal", "human_outdoor_low",
               "--windows", "30", "--weights", str(weights)]
     assert main([*common, "-o", str(tmp_path / "one"), "--jobs", "1"]) == 0
