@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -184,3 +185,5 @@ def test_train_cli_writes_a_scheme_state_dict(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["scheme"] == "est-ann" and summary["config"]["window_ms"] == 50
     assert load_model("est-ann", out).est.n_bins == EST_BINS
+    written = [p.name for p in [*tmp_path.iterdir(), *Path(summary["checkpoints"]).iterdir()]]
+    assert "epoch_001.pt" in written and not [n for n in written if ".tmp-" in n]

@@ -67,6 +67,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _checkpoint_writer(scheme: str, window_ms: int):
+    """``save(state_dict, path)``, atomic: a self-describing checkpoint for a spiking scheme
+    (what ``snnc compile`` reads), a plain state_dict for a float one."""
+    import torch
+
+    if not is_spiking(scheme):
+        return lambda state, path: write_file_atomically(
+            path, "the weights", lambda handle: torch.save(state, handle))
+    dodgenet = load_dodgenet_module()
+    architecture = describe_module(dodgenet.build(), dodgenet.INPUT_SHAPE,
+                                   TimeSpec(steps=window_ms, step_us=DEFAULT_STEP_US))
+    return lambda state, path: write_checkpoint(path, architecture, state)
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -79,14 +93,7 @@ def run(args: argparse.Namespace) -> int:
     samples = load_set(args.data, TRAIN_SET)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    save = torch.save
-    if is_spiking(args.scheme):
-        dodgenet = load_dodgenet_module()
-        architecture = describe_module(dodgenet.build(), dodgenet.INPUT_SHAPE,
-                                       TimeSpec(steps=config.window_ms, step_us=DEFAULT_STEP_US))
-
-        def save(state: dict, path: Path) -> None:
-            write_checkpoint(path, architecture, state)
+    save = _checkpoint_writer(args.scheme, config.window_ms)
 
     checkpoints = args.checkpoint_dir or args.output.with_name(args.output.name + ".checkpoints")
     _, result = train_scheme(args.scheme, samples, config, checkpoint_dir=checkpoints,
