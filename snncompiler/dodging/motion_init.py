@@ -27,10 +27,10 @@ The other layers keep their random start.
 balls, a logistic regression on each layer's per-channel spike totals of the untrained
 network): conv1 decides 77% (W = 50) and 87% (W = 100) of the test windows from this start,
 74% and 81.5% from the random one. The fixed average pools lose much of it on the way up
-(W = 50, this start: pool2 68%, conv2 67.5%, pool3 64%; fc1's 512 counts 54%), and in runs of
-up to 8 epochs on 800-4,000 samples training from either start stayed near the loss'
-symmetric point (models/dodgenet_training.md). So it is an option (``snnc train --init
-motion``), not the default.
+(W = 50, this start: pool2 68%, conv2 67.5%, pool3 64%; fc1's 512 counts 54%). In runs of
+up to 20 epochs on 800-4,000 samples, training from either start ended at 45-60% validation
+accuracy (models/dodgenet_training.md). So it is an option (``snnc train --init motion``),
+not the default.
 """
 
 from __future__ import annotations
