@@ -35,20 +35,31 @@ def pack_pieces(usage: np.ndarray, profile: np.ndarray, threshold: np.ndarray,
     has_profile = np.zeros((n, int(profile.max(initial=0)) + 1), dtype=bool)
     has_threshold = np.zeros((n, int(threshold.max(initial=0)) + 1), dtype=bool)
     core_of = np.full(n, -1, dtype=np.int64)
+    # A core with less room on some resource than every piece needs there can take no piece:
+    # it is dropped from the search, which then scans only the cores still open.
+    least = usage.min(axis=0) if n else np.zeros(len(ADDITIVE), dtype=np.int64)
+    open_cores = np.zeros(0, dtype=np.int64)
     cores: list[list[int]] = []
     for piece in order:
         k = len(cores)
-        fits = np.all(used[:k] + usage[piece] <= limit, axis=1)
-        fits &= has_profile[:k, profile[piece]] | (has_profile[:k].sum(axis=1) < limits["compartment_profiles"])
-        fits &= has_threshold[:k, threshold[piece]] | (has_threshold[:k].sum(axis=1) < limits["threshold_profiles"])
+        fits = np.zeros(k, dtype=bool)
+        fits[open_cores] = (
+            np.all(used[open_cores] + usage[piece] <= limit, axis=1)
+            & (has_profile[open_cores, profile[piece]]
+               | (has_profile[open_cores].sum(axis=1) < limits["compartment_profiles"]))
+            & (has_threshold[open_cores, threshold[piece]]
+               | (has_threshold[open_cores].sum(axis=1) < limits["threshold_profiles"])))
         core = _pick_core(fits, piece, neighbours, core_of)
         if core == k:
             cores.append([])
+            open_cores = np.append(open_cores, k)
         cores[core].append(int(piece))
         core_of[piece] = core
         used[core] += usage[piece]
         has_profile[core, profile[piece]] = True
         has_threshold[core, threshold[piece]] = True
+        if np.any(limit - used[core] < least):
+            open_cores = open_cores[open_cores != core]
     return cores
 
 
