@@ -208,14 +208,8 @@ def write_set(path: str | Path, samples: SampleSet) -> Path:
 def read_set(path: str | Path, name: str | None = None) -> SampleSet:
     """Read a set written by :func:`write_set` (never unpickles)."""
     path = Path(path)
-    keys = ("t", "x", "y", "p", "offsets", "labels", "n_object_events", "n_noise_events",
-            "width", "height", "format_version")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            cols = {k: data[k] for k in keys}
-    except (OSError, KeyError, ValueError) as exc:
-        raise EventFormatError(f"{path}: not a dodging data set file ({exc})",
-                               ["regenerate it with `snnc dataset synth -o DIR`"]) from exc
+    cols = _read_columns(path, ("t", "x", "y", "p", "offsets", "labels", "n_object_events",
+                                "n_noise_events", "width", "height", "format_version"))
     if int(cols["format_version"]) != FORMAT_VERSION:
         raise EventFormatError(f"{path}: format version {int(cols['format_version'])}, "
                                f"this snnc reads {FORMAT_VERSION}",
@@ -224,6 +218,16 @@ def read_set(path: str | Path, name: str | None = None) -> SampleSet:
     return SampleSet(name or path.stem, events, cols["offsets"], cols["labels"],
                      cols["n_object_events"], cols["n_noise_events"], int(cols["width"]),
                      int(cols["height"]))
+
+
+def _read_columns(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The named arrays of a set file (only those are decompressed)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in keys}
+    except (OSError, KeyError, ValueError) as exc:
+        raise EventFormatError(f"{path}: not a dodging data set file ({exc})",
+                               ["regenerate it with `snnc dataset synth -o DIR`"]) from exc
 
 
 def load_manifest(data_dir: str | Path) -> dict:
@@ -237,11 +241,20 @@ def load_manifest(data_dir: str | Path) -> dict:
 
 def load_set(data_dir: str | Path, name: str) -> SampleSet:
     """Set ``name`` of a data set directory written by :func:`synthesize_dataset`."""
+    return read_set(_set_file(data_dir, name), name)
+
+
+def set_size(data_dir: str | Path, name: str) -> int:
+    """How many samples set ``name`` of a data set directory holds (only its labels are read)."""
+    return len(_read_columns(_set_file(data_dir, name), ("labels",))["labels"])
+
+
+def _set_file(data_dir: str | Path, name: str) -> Path:
     manifest = load_manifest(data_dir)
     if name not in manifest["sets"]:
         raise ConfigError(f"{data_dir}: no set {name!r}",
                           [f"the directory holds: {', '.join(sorted(manifest['sets']))}"])
-    return read_set(Path(data_dir) / manifest["sets"][name]["file"], name)
+    return Path(data_dir) / manifest["sets"][name]["file"]
 
 
 def _set_summary(spec: SetSpec, samples: SampleSet) -> dict:

@@ -36,7 +36,7 @@ import numpy as np
 
 from snncompiler.artifact import Build, load
 
-from snncompiler.dodging.dataset import SampleSet, load_set, synthesize_set
+from snncompiler.dodging.dataset import SampleSet, load_set, set_size, synthesize_set
 from snncompiler.dodging.inputs import spike_encoding, window_events
 from snncompiler.dodging.shortcut import PositionClassifier
 from snncompiler.shipped import shipped_dir
@@ -284,7 +284,7 @@ def task_size(task: EvalTask) -> int:
     """How many samples the whole task (all its chunks) evaluates."""
     if task.data is None:
         return task.n_synth
-    available = len(_read_set(task.data, task.set_name))
+    available = set_size(task.data, task.set_name)  # the parent cuts chunks without the events
     return min(task.n, available) if task.n else available
 
 

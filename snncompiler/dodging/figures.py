@@ -23,7 +23,6 @@ from snncompiler.dodging.shortcut import LEAK_LIMIT  # noqa: E402
 from snncompiler.report import paper  # noqa: E402
 
 
-
 def _pct(value: float | None) -> str:
     return "-" if value is None else f"{100 * value:.1f}"
 

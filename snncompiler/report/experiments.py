@@ -16,11 +16,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 LABELS = {"ours": "Ours", "ef-snn": "EF-SNN", "ef-ann": "EF-ANN", "est-ann": "EST-ANN"}
-from snncompiler.report.paper import KEP as PAPER_KEP  # noqa: E402
-from snncompiler.report.paper import KEP_MAX_LOSS as PAPER_KEP_MAX_LOSS  # noqa: E402
-from snncompiler.report.paper import OURS_RANGE as PAPER_OURS_RANGE  # noqa: E402
-from snncompiler.report.paper import SUCCESS as PAPER_SUCCESS  # noqa: E402
-from snncompiler.report.paper import TABLE6 as PAPER_TABLE6  # noqa: E402
+from snncompiler.report.paper import (KEP as PAPER_KEP, KEP_MAX_LOSS as PAPER_KEP_MAX_LOSS,  # noqa: E402
+                                      OURS_RANGE as PAPER_OURS_RANGE, SUCCESS as PAPER_SUCCESS,
+                                      TABLE6 as PAPER_TABLE6)
 
 #: Ours against EF-SNN on Kapoho Bay in the paper's Table 6, energy per inference: -98.36%.
 PAPER_RATIO = PAPER_TABLE6[("ours", "Kapoho Bay")][1] / PAPER_TABLE6[("ef-snn", "Kapoho Bay")][1] - 1.0
