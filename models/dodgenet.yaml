@@ -31,7 +31,7 @@ network:
     - {<<: *lif, name: fc1_lif}
     - {name: fc2, type: linear, in_features: 512, out_features: 2}   # left / right approach
     - {<<: *lif, name: fc2_lif}
-weights: dodgenet.pt            # trained at W = 100 ms (dodgenet_w30.pt: W = 30 ms)
+weights: dodgenet.pt            # the motion pathway, W = 100 ms (dodgenet_w30.pt: W = 30 ms)
 target: kapoho-bay
 output: ../build/dodgenet-kapoho-bay
 time:

@@ -22,7 +22,7 @@ from snncompiler.dodging.actions import desired_counts
 from snncompiler.dodging.loss import spike_count_loss
 from snncompiler.dodging.evaluate import SHIPPED_SCENARIO
 from snncompiler.dodging.train import (TrainConfig, accuracy, batch_input, count_spiking_layers,
-                                       kep_mask, kep_windows, train)
+                                       kep_mask, kep_windows, run_epochs, train)
 from snncompiler.errors import ConfigError, EventFormatError, SimulationInputError
 from snncompiler.events.kep import extract_key_events
 from snncompiler.frontends.model_files import load_state_dict
@@ -184,9 +184,29 @@ def test_short_training_run_lowers_the_loss(tiny_set):
     assert count_spiking_layers(model) == 1
     config = TrainConfig(window_ms=30, epochs=6, batch=8, lr=0.03, seed=0, val_fraction=0.0)
     result = train(model, tiny_set, config, verbose=False)
-    losses = [row["train_loss"] for row in result.history]
+    assert result.history[0] == {"epoch": 0}  # the start, validated (no validation set here)
+    losses = [row["train_loss"] for row in result.history[1:]]
     assert losses[-1] < 0.6 * losses[0], losses
     assert result.best_state is not None
+
+
+def test_the_start_is_kept_when_no_epoch_beats_it():
+    model = nn.Linear(2, 1)
+    start = {k: v.clone() for k, v in model.state_dict().items()}
+
+    def epoch_fn(epoch: int) -> dict:
+        if epoch == 0:
+            return {"epoch": 0, "val_score": 0.9}
+        with torch.no_grad():
+            model.weight.add_(1.0)
+        return {"epoch": epoch, "train_loss": 1.0 / epoch, "val_score": 0.5 + 0.1 * epoch}
+    result = run_epochs(model, TrainConfig(epochs=3), epoch_fn, None, verbose=False, first_epoch=0)
+    assert result.best_epoch == 0 and [r["epoch"] for r in result.history] == [0, 1, 2, 3]
+    assert all(torch.equal(result.best_state[k], start[k]) for k in start)
+    beaten = run_epochs(model, TrainConfig(epochs=5), epoch_fn, None, verbose=False, first_epoch=0)
+    assert beaten.best_epoch == 5  # 0.5 + 0.1 * 5 > 0.9
+    with pytest.raises(ConfigError, match="at least 1 epoch"):
+        run_epochs(model, TrainConfig(epochs=0), epoch_fn, None, verbose=False)
 
 
 def test_train_cli_writes_a_self_describing_checkpoint(tmp_path, capsys):
@@ -197,8 +217,9 @@ def test_train_cli_writes_a_self_describing_checkpoint(tmp_path, capsys):
     assert main(["train", "--data", str(data), "--window", "30", "-o", str(out), "--epochs",
                  "1", "--batch", "4", "--format", "json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["config"]["window_ms"] == 30 and len(summary["history"]) == 1
-    for path in (out, tmp_path / "m.pt.checkpoints" / "epoch_001.pt"):
+    assert summary["config"]["window_ms"] == 30 and len(summary["history"]) == 2
+    for path in (out, tmp_path / "m.pt.checkpoints" / "epoch_000.pt",
+                 tmp_path / "m.pt.checkpoints" / "epoch_001.pt"):
         data = torch.load(path, weights_only=True)
         assert data["format"] == "snnc-checkpoint" and data["architecture"]["time"]["steps"] == 30
         dodgenet.build().load_state_dict(data["state_dict"])
@@ -239,7 +260,7 @@ def test_training_with_kep_scores_validation_on_both_inputs(tiny_set):
     torch.manual_seed(0)
     config = TrainConfig(window_ms=30, epochs=1, batch=8, lr=0.03, seed=0, val_fraction=0.25,
                          kep_fraction=0.5)
-    row = train(_tiny_model(), tiny_set, config, verbose=False).history[0]
+    row = train(_tiny_model(), tiny_set, config, verbose=False).history[-1]
     assert row["val_score"] == pytest.approx(0.5 * row["val_accuracy"]
                                              + 0.5 * row["val_kep_accuracy"])
 
@@ -265,11 +286,12 @@ SHIPPED = ROOT / "models" / "dodgenet.pt"
 def test_shipped_model_dodges_fresh_indoor_balls():
     model = dodgenet.build()
     model.load_state_dict(load_state_dict(SHIPPED))
-    # Seed 1000 is not the seed the model was trained on (0); the scenario it was trained on.
-    samples = synthesize_set("ball_indoor_normal", 8, seed=1000, scenario=SHIPPED_SCENARIO)
+    # Seed 1000 is not the seed of the data the start was validated on (0). The float model
+    # decides 87% of 400 such balls (models/dodgenet_training.md).
+    samples = synthesize_set("ball_indoor_normal", 32, seed=1000, scenario=SHIPPED_SCENARIO)
     from snncompiler.dodging.train import output_counts
-    counts = output_counts(model, samples, 100, batch=8)
-    assert accuracy(counts, samples.labels) >= 7 / 8
+    counts = output_counts(model, samples, 100, batch=16)
+    assert accuracy(counts, samples.labels) >= 0.75
 
 
 @pytest.mark.slow
@@ -278,4 +300,4 @@ def test_demo_says_when_its_scene_is_not_the_one_the_shipped_weights_learnt(scen
     assert main(["demo", "--n", "1", "--scenario", scenario, "-o", str(tmp_path / "demo")]) == 0
     out = capsys.readouterr().out
     assert f"scene {scenario}" in out
-    assert ("trained on the looming scene" in out) == (scenario != SHIPPED_SCENARIO)
+    assert (f"made for the {SHIPPED_SCENARIO} scene" in out) == (scenario != SHIPPED_SCENARIO)

@@ -45,7 +45,7 @@ OPTIONS = [
     (["export", "m.py", "--format", "nir", "-o", "n.nir"], "--dt-s", "float-open", 0, 1),
     (["dataset", "synth", "-o", "d"], "--n", "int", 1, 100_000),
     (["dataset", "synth", "-o", "d"], "--seed", "int", 0, 2**32 - 1),
-    (["train", "--data", "d", "-o", "m.pt"], "--epochs", "int", 1, 100_000),
+    (["train", "--data", "d", "-o", "m.pt"], "--epochs", "int", 0, 100_000),
     (["train", "--data", "d", "-o", "m.pt"], "--lr", "float-open", 0, 10),
     (["train", "--data", "d", "-o", "m.pt"], "--kep-fraction", "float", 0, 1),
     (["train", "--data", "d", "-o", "m.pt"], "--threads", "int", 1, 1024),

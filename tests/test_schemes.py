@@ -108,7 +108,7 @@ def tiny_set():
 def _loss_falls(tiny_set, scheme: str, epochs: int, lr: float) -> None:
     config = TrainConfig(window_ms=30, epochs=epochs, batch=4, lr=lr, seed=0, val_fraction=0.0)
     model, result = train_scheme(scheme, tiny_set, config, verbose=False)
-    losses = [row["train_loss"] for row in result.history]
+    losses = [row["train_loss"] for row in result.history if "train_loss" in row]
     assert losses[-1] < 0.8 * losses[0], losses
     decisions, outputs = float_decisions(scheme, model, tiny_set, 30)
     assert decisions.shape == (8,) and outputs.shape == (8, 2)

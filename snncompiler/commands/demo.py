@@ -33,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=SEED, default=1, help="test-set seed (training used 0)")
     parser.add_argument("--scenario", choices=SCENARIOS, default=SCENARIOS[0],
                         help=f"synthetic scene (default {SCENARIOS[0]}; the shipped weights were "
-                             f"trained on {SHIPPED_SCENARIO})")
+                             f"made for {SHIPPED_SCENARIO})")
     add_format_option(parser)
     parser.set_defaults(func=run)
 
@@ -63,9 +63,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"DodgeNet ({weights.name}) compiled for {program.target.name}: "
           f"{len(program.tables.cores)} cores; window {WINDOW_MS} ms, KEP on, scene {args.scenario}")
     if args.scenario != SHIPPED_SCENARIO:
-        print(f"note: the shipped weights were trained on the {SHIPPED_SCENARIO} scene, where the "
-              f"side an object comes from shows in where its events are; on {args.scenario} they "
-              f"are near chance (see models/dodgenet_training.md). "
+        print(f"note: the shipped weights were made for the {SHIPPED_SCENARIO} scene (they read "
+              f"the direction of motion); {args.scenario} is another scene, so their figures here "
+              f"say nothing about them (see models/dodgenet_training.md). "
               f"`snnc demo --scenario {SHIPPED_SCENARIO}` shows them on their own scene.")
     for result, actions in rows:
         print(f"\n{result.set_name}: {result.n_samples} samples, events {result.mean_events_raw:.0f} -> "

@@ -40,8 +40,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="time window W in ms (default 100)")
     parser.add_argument("-o", "--output", required=True, type=Path,
                         help="where to write the trained self-describing checkpoint (.pt)")
-    parser.add_argument("--epochs", type=count(100_000), default=TrainConfig.epochs,
-                        help=f"passes over the training samples (default {TrainConfig.epochs})")
+    parser.add_argument("--epochs", type=bounded(int, 0, 100_000), default=TrainConfig.epochs,
+                        help=f"passes over the training samples (default {TrainConfig.epochs}); "
+                             "the start is validated as epoch 0 and kept if no epoch beats it, "
+                             "so 0 writes the validated start (spiking schemes)")
     parser.add_argument("--batch", type=count(1 << 16), default=TrainConfig.batch,
                         help=f"samples per step (default {TrainConfig.batch})")
     parser.add_argument("--lr", type=bounded(float, 0.0, 10.0, low_open=True), default=TrainConfig.lr,
@@ -56,8 +58,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "(default 0: raw windows only)")
     parser.add_argument("--init", choices=INITS, default=TrainConfig.init,
                         help="start of the spiking schemes: random (torch's, as the paper; "
-                             "the default) or motion (the first convolution as opponent "
-                             "direction detectors, dodging/motion_init.py)")
+                             "the default) or motion (every layer set by hand to compute the "
+                             "direction of motion, dodging/motion_init.py; the shipped weights "
+                             "are this start, written with --epochs 0)")
     parser.add_argument("--threads", type=count(1024), default=None,
                         help="torch CPU threads (default: torch's choice; 1 is fastest on a "
                              "machine shared with other jobs)")
@@ -107,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     if args.format == "json":
         print_json(summary)
         return 0
-    best = result.history[result.best_epoch - 1]
+    best = next(row for row in result.history if row["epoch"] == result.best_epoch)
     print(f"trained {config.epochs} epochs in {result.seconds:.0f} s; best epoch "
           f"{result.best_epoch}: {best}; written to {args.output}")
     return 0

@@ -180,10 +180,10 @@ MODELS_DIR = shipped_dir("models")
 DEFINITION = MODELS_DIR / "dodgenet.py"
 
 
-#: The synthetic scene the shipped ``models/dodgenet*.pt`` were trained on. They predate the
-#: ``crossing`` scene (the default): on it they score near chance, because in ``looming`` the
-#: side an object comes from can be read from where its events are (issue 10 is still open).
-SHIPPED_SCENARIO = "looming"
+#: The synthetic scene the shipped ``models/dodgenet*.pt`` were made for: the motion pathway
+#: of :mod:`~snncompiler.dodging.motion_init`, validated on ``crossing`` balls
+#: (``models/dodgenet_training.md``).
+SHIPPED_SCENARIO = "crossing"
 
 
 def shipped_weights(window_ms: int) -> Path:

@@ -8,7 +8,9 @@ run, with the desired counts of Table 3. Adam, learning rate 0.001, the surrogat
 (built into :class:`~snncompiler.nn.CubaLIF`).
 
 The training set is split once, seeded: the last ``val_fraction`` of a permutation is held out
-for validation, which picks the best epoch.
+for validation, which picks the best epoch. The start is validated too, as epoch 0, and is kept
+when no epoch beats it: a hand-built start (``--init motion``) that training cannot improve
+is not thrown away, and ``epochs = 0`` writes the validated start alone.
 
 **KEP augmentation** (``kep_fraction`` = F, default 0: off). The deployed system runs KEP
 (:func:`~snncompiler.events.kep.extract_key_events`) before the network, so training can show
@@ -246,34 +248,42 @@ def train(model: nn.Module, samples: SampleSet, config: TrainConfig,
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
 
     def epoch_fn(epoch: int) -> dict:
+        if epoch == 0:
+            return {"epoch": 0} | validate(model, samples, val_idx, config, kep_samples)
         loss = train_epoch(model, optimizer, samples, train_idx, config, epoch, verbose,
                            kep_samples)
         return ({"epoch": epoch, "train_loss": round(loss, 4)}
                 | validate(model, samples, val_idx, config, kep_samples))
-    return run_epochs(model, config, epoch_fn, checkpoint_dir, verbose, save_state)
+    return run_epochs(model, config, epoch_fn, checkpoint_dir, verbose, save_state,
+                      first_epoch=0)
 
 
 def prepare_run(samples: SampleSet, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
     """Check the epoch and batch counts, seed torch, and split: ``(train, validation)``."""
-    if config.epochs < 1 or config.batch < 1:
-        raise ConfigError(f"epochs={config.epochs} and batch={config.batch} must be >= 1")
+    if config.epochs < 0 or config.batch < 1:
+        raise ConfigError(f"epochs={config.epochs} must be >= 0 and batch={config.batch} >= 1")
     torch.manual_seed(config.seed)
     n = len(samples) if config.n_train is None else min(config.n_train, len(samples))
     return split_indices(n, config.val_fraction, config.seed)
 
 
 def run_epochs(model: nn.Module, config: TrainConfig, epoch_fn, checkpoint_dir: str | Path | None,
-               verbose: bool, save_state: Callable[[dict, Path], None] = torch.save) -> TrainResult:
-    """Call ``epoch_fn(epoch) -> row`` for every epoch; keep the best state (by the row's
-    ``val_score``, then the lower ``train_loss``) and save each epoch's state_dict with
-    ``save_state``."""
+               verbose: bool, save_state: Callable[[dict, Path], None] = torch.save,
+               first_epoch: int = 1) -> TrainResult:
+    """Call ``epoch_fn(epoch) -> row`` for epochs ``first_epoch .. config.epochs``; keep the
+    best state (by the row's ``val_score``, then the lower ``train_loss``; a row without one,
+    the start's, loses a tie) and save each epoch's state_dict with ``save_state``."""
+    if first_epoch > config.epochs:
+        raise ConfigError(f"epochs={config.epochs}: this scheme trains at least {first_epoch} epoch",
+                          ["only the spiking schemes validate their start as epoch 0; give "
+                           f"--epochs {first_epoch} or more"])
     result, start = TrainResult(config), time.perf_counter()
-    best_key = (-1.0, 0.0)
-    for epoch in range(1, config.epochs + 1):
+    best_key = (-1.0, -float("inf"))
+    for epoch in range(first_epoch, config.epochs + 1):
         row = epoch_fn(epoch)
         result.history.append(row)
-        key = (row.get("val_score", 0.0), -row["train_loss"])
-        if key > best_key:
+        key = (row.get("val_score", 0.0), -row.get("train_loss", float("inf")))
+        if key > best_key or result.best_state is None:
             best_key, result.best_epoch = key, epoch
             result.best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         if checkpoint_dir is not None:
