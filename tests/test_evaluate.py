@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +96,17 @@ def test_a_set_cut_into_chunks_scores_as_the_whole_set(weights, compiled, monkey
     for key in ("n_samples", "chip_success", "mean_events_raw", "mean_events_used"):
         assert getattr(merged, key) == getattr(whole, key), key
     assert merged.energy_uj == pytest.approx(whole.energy_uj, rel=1e-12)
+
+
+def test_a_network_cached_without_its_float_model_gets_it_when_asked(weights, compiled, monkeypatch):
+    from snncompiler.dodging import evaluate
+    monkeypatch.setattr(evaluate, "_NETWORKS", {})
+    chip_only = evaluate.EvalTask(compiled.build.path, weights, "ball_indoor_normal", 30, False,
+                                  False, None, None, 1, 0)
+    assert evaluate._network(chip_only).model is None
+    with_float = evaluate._network(replace(chip_only, with_float=True))
+    assert with_float.model is not None
+    assert evaluate._network(chip_only) is with_float  # kept for the later tasks
 
 
 @pytest.mark.slow

@@ -262,16 +262,19 @@ def _worker_setup(networks: dict[Path, CompiledNetwork]) -> None:
 
 
 def _network(task: EvalTask) -> CompiledNetwork:
-    if task.build_dir not in _NETWORKS:
+    """The task's network, loaded once per process; its float model is added the first time
+    a task asks for it (a network cached by a chip-only task has none)."""
+    network = _NETWORKS.get(task.build_dir)
+    if network is None:
         build = load(task.build_dir)
-        model = None
-        if task.with_float:
-            import torch
-            from snncompiler.frontends.model_files import load_model
-            torch.set_num_threads(1)
-            model = load_model(DEFINITION, weights=task.weights).module
-        _NETWORKS[task.build_dir] = CompiledNetwork(build, load_program(build.tables, build.target), model)
-    return _NETWORKS[task.build_dir]
+        network = CompiledNetwork(build, load_program(build.tables, build.target), None)
+    if task.with_float and network.model is None:
+        import torch
+        from snncompiler.frontends.model_files import load_model
+        torch.set_num_threads(1)
+        network = replace(network, model=load_model(DEFINITION, weights=task.weights).module)
+    _NETWORKS[task.build_dir] = network
+    return network
 
 
 def _read_set(data: Path, name: str) -> SampleSet:

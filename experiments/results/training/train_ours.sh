@@ -1,8 +1,0 @@
-#!/bin/bash
-# Ours (DodgeNet on binned events), same budget as EF-SNN: at W = 30, 50, 100, REDUCED budget (compute): 2 epochs (ours policy: 6) on the 720/80 split, batch 16, seed 0.
-cd /work/data/i11/code && export PYTHONPATH=$PWD
-for w in 30 50 100; do
-  /usr/bin/time -f "%e s wall" nice -n 10 /work/main/.venv/bin/snnc train --scheme ours --data /work/data/i10_traindata \
-    --window $w -o /work/data/i11/models/ours_w$w.pt --epochs 2 --batch 16 --seed 0 --threads 1 \
-    > /work/data/i11/logs/ours_w$w.log 2>&1
-done
