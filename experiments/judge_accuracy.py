@@ -13,7 +13,7 @@ import argparse
 
 import numpy as np
 
-from real_recording import motion_judge
+from real_recording import judged_side, motion_judge
 from snncompiler.dodging.dataset import SET_NAMES, load_set, window_spikes
 
 
@@ -22,9 +22,8 @@ def judge_accuracy(samples, window_ms: int, n: int) -> float:
     n = min(n, len(samples))
     right = 0
     for i in range(n):
-        strength, pairs = motion_judge(window_spikes(samples, i, window_ms))
-        judged = -1 if pairs == 0 or strength == 0 else (0 if strength > 0 else 1)
-        right += judged == samples.labels[i]
+        strength, _ = motion_judge(window_spikes(samples, i, window_ms))
+        right += judged_side(strength) == samples.labels[i]
     return right / n
 
 

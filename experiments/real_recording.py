@@ -37,7 +37,7 @@ LAGS = range(1, 17)  # ms
 
 def motion_judge(raster: np.ndarray) -> tuple[float, int]:
     """``(R / pairs, pairs)`` of one window's spikes ``[T, 2, H, W]`` (module docstring)."""
-    steps, _, height, width = raster.shape
+    steps, width = raster.shape[0], raster.shape[-1]
     columns = raster.sum(axis=(1, 2)).reshape(steps, width // COLUMN, COLUMN).sum(-1).astype(np.float64)
     rightward = leftward = 0.0
     for lag in LAGS:
@@ -46,6 +46,12 @@ def motion_judge(raster: np.ndarray) -> tuple[float, int]:
         leftward += float((early[:, 1:] * late[:, :-1]).sum())
     pairs = rightward + leftward
     return ((rightward - leftward) / pairs if pairs else 0.0), int(pairs)
+
+
+def judged_side(strength: float) -> int:
+    """The class the judge gives: 0 (from the left) for :math:`R > 0`, 1 for :math:`R < 0`,
+    -1 (no decision) for no motion or no event pairs."""
+    return -1 if strength == 0 else (0 if strength > 0 else 1)
 
 
 def main() -> None:
@@ -66,8 +72,8 @@ def main() -> None:
     rows = []
     for i, window in enumerate(windows):
         raster = bin_events(window.stream, steps, step_us=1000, start_us=window.start_us)
-        strength, pairs = motion_judge(raster)
-        judged = -1 if pairs == 0 or strength == 0 else (0 if strength > 0 else 1)
+        strength, _ = motion_judge(raster)
+        judged = judged_side(strength)
         rows.append({"window": i, "start_ms": (window.start_us - windows[0].start_us) / 1000, "events": len(window.stream.events),
                      "counts": answers["output_counts"][i], "network": answers["decision"][i],
                      "judge": judged, "strength": strength})

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 from collections import OrderedDict
-from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 from torch import nn
@@ -18,15 +15,6 @@ from snncompiler.dodging.motion_init import (GAINS, INITS, channel_sums, directi
                                              synapse_layers)
 from snncompiler.dodging.train import accuracy, output_counts
 from snncompiler.errors import ConfigError
-
-MODELS = Path(__file__).resolve().parents[1] / "models"
-
-
-def _dodgenet():
-    spec = importlib.util.spec_from_file_location("dodgenet_for_motion_test", MODELS / "dodgenet.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_opponent_channels_are_mirror_images():
@@ -78,9 +66,9 @@ def test_the_later_stages_compare_the_directions():
     assert readout[0].tolist() == [1, 1, -1, -1, 1, 1, -1, -1] and torch.equal(readout[1], -readout[0])
 
 
-def test_the_dodgenet_start_is_mirror_symmetric():
+def test_the_dodgenet_start_is_mirror_symmetric(dodgenet):
     """Mirroring the input left-right swaps the two outputs' counts exactly."""
-    net = initialise_motion(_dodgenet().build()).eval()
+    net = initialise_motion(dodgenet.build()).eval()
     gen = torch.Generator().manual_seed(3)
     x = (torch.rand(40, 2, 2, 128, 128, generator=gen) < 0.01).float()
     with torch.no_grad():
@@ -89,11 +77,11 @@ def test_the_dodgenet_start_is_mirror_symmetric():
     assert torch.equal(counts, mirrored.flip(-1))
 
 
-def test_the_dodgenet_start_decides_crossing_balls_untrained():
+def test_the_dodgenet_start_decides_crossing_balls_untrained(dodgenet):
     """Seeded crossing balls, W = 100: the start decides most of them (87% of 400 training
     balls in float, models/dodgenet_training.md); a start without the opponent stage fails."""
     samples = synthesize_set("ball_indoor_normal", 32, seed=7)
-    net = initialise_motion(_dodgenet().build())
+    net = initialise_motion(dodgenet.build())
     rate = accuracy(output_counts(net, samples, 100), samples.labels)
     assert rate >= 0.75
     with torch.no_grad():

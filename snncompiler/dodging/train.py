@@ -283,7 +283,7 @@ def run_epochs(model: nn.Module, config: TrainConfig, epoch_fn, checkpoint_dir: 
         row = epoch_fn(epoch)
         result.history.append(row)
         key = (row.get("val_score", 0.0), -row.get("train_loss", float("inf")))
-        if key > best_key or result.best_state is None:
+        if key > best_key:
             best_key, result.best_epoch = key, epoch
             result.best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         if checkpoint_dir is not None:

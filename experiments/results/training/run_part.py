@@ -4,11 +4,10 @@ then rebuilds every table from them (cache hits) and measures table6's CPU rates
 
     python run_part.py ours   DATA MODELS OUT_A   # ours: fig6 rows, table4 rows and table5
     python run_part.py float  DATA MODELS OUT_B   # EF-ANN, EST-ANN: fig6 and table4 rows
-    python run_part.py ef-snn DATA MODELS OUT_C [--sets S ...] [--fig6-only] [--chip-n N]
+    python run_part.py ef-snn DATA MODELS OUT_C [--chip-n N]
 
---sets: only these of table4's test sets (to split a scheme over two processes; each needs the
-fig6 rows for its best window, so give the others the first one's cache to start from);
---chip-n: the chip sees a seeded subset of N samples per set (as `snnc experiment --chip-n`).
+--chip-n: the chip sees a seeded subset of N samples per set (as `snnc experiment --chip-n`);
+a row already in OUT's cache is kept (this run gave EF-SNN's fig6 rows all 800 samples first).
 """
 
 import argparse
@@ -23,8 +22,6 @@ parser.add_argument("part", choices=PARTS)
 parser.add_argument("data", type=Path)
 parser.add_argument("models", type=Path)
 parser.add_argument("out", type=Path)
-parser.add_argument("--sets", nargs="+", default=list(TEST_SETS), choices=TEST_SETS)
-parser.add_argument("--fig6-only", action="store_true")
 parser.add_argument("--chip-n", type=int, default=None)
 args = parser.parse_args()
 runner = Runner(data=args.data, models=args.models, out=args.out,
@@ -32,10 +29,8 @@ runner = Runner(data=args.data, models=args.models, out=args.out,
 for scheme in PARTS[args.part]:
     for window in runner.windows:
         runner.evaluate(scheme, window, FIG6_SET)
-    if args.fig6_only:
-        continue
     best = best_window(runner, scheme)
-    for name in args.sets:
+    for name in TEST_SETS:
         runner.evaluate(scheme, best, name)
         if scheme == "ours":
             runner.evaluate(scheme, best, name, kep=True)
