@@ -6,10 +6,25 @@ import numpy as np
 import pytest
 
 from snncompiler.ir.partitioning import ADDITIVE
-from snncompiler.passes.core_packing import _neighbours, _pick_core, pack_pieces
+from snncompiler.passes.core_packing import _neighbours, pack_pieces
 
 LIMITS = {"compartments": 1024, "input_axons": 4096, "output_axons": 4096, "synapse_words": 16384,
           "compartment_profiles": 3, "threshold_profiles": 2}
+
+
+def _most_routes(fits, piece, neighbours, core_of):
+    """The fitting core with most routes to ``piece``, the lowest on a tie (first fit on
+    none, a new core when none fits), by a score over every core."""
+    if not fits.any():
+        return fits.size
+    if neighbours is not None:
+        ptr, other, weight = neighbours
+        cores = core_of[other[ptr[piece]:ptr[piece + 1]]]
+        placed = cores >= 0
+        score = np.where(fits, np.bincount(cores[placed], weight[ptr[piece]:ptr[piece + 1]][placed], fits.size), -1)
+        if score.max() > 0:
+            return int(np.argmax(score))
+    return int(np.flatnonzero(fits)[0])
 
 
 def _scan_every_core(usage, profile, threshold, limits, traffic):
@@ -28,7 +43,7 @@ def _scan_every_core(usage, profile, threshold, limits, traffic):
         fits = np.all(used[:k] + usage[piece] <= limit, axis=1)
         fits &= has_profile[:k, profile[piece]] | (has_profile[:k].sum(axis=1) < limits["compartment_profiles"])
         fits &= has_threshold[:k, threshold[piece]] | (has_threshold[:k].sum(axis=1) < limits["threshold_profiles"])
-        core = _pick_core(fits, piece, neighbours, core_of)
+        core = _most_routes(fits, piece, neighbours, core_of)
         if core == k:
             cores.append([])
         cores[core].append(int(piece))

@@ -72,12 +72,26 @@ class Tiling:
                 out.append(Tiling(*new))
         return out
 
-    def neurons(self, tile: int, out_shape: tuple[int, int, int]) -> np.ndarray:
-        """Flat neuron indices of a tile, in compartment order (module docstring)."""
-        (c0, c1), (r0, r1), (q0, q1) = self.block(tile)
-        _, h, w = out_shape
-        i, j, o = np.meshgrid(np.arange(r0, r1), np.arange(q0, q1), np.arange(c0, c1), indexing="ij")
-        return ((o * h + i) * w + j).ravel().astype(np.int64)
+    def compartment_of_neurons(self) -> np.ndarray:
+        """Compartment of every flat neuron of the grid in its tile, ``k`` of
+        :mod:`snncompiler.passes.layout`: ``((i - r_0) t_w + (j - q_0)) t_c + (o - c_0)``."""
+        local, size = [], []
+        for edges in (self.channel_edges, self.row_edges, self.col_edges):
+            e = np.asarray(edges, np.int64)
+            block = np.searchsorted(e, np.arange(e[-1]), side="right") - 1
+            local.append(np.arange(e[-1]) - e[block])
+            size.append(np.diff(e)[block])
+        (o, t_c), (i, _), (j, t_w) = zip(local, size)
+        k = (i[None, :, None] * t_w[None, None, :] + j[None, None, :]) * t_c[:, None, None] + o[:, None, None]
+        return k.ravel().astype(np.int64)
+
+    def neurons_by_compartment(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(neurons, start)``: flat neuron indices tile by tile in compartment order; tile
+        ``t``'s are ``neurons[start[t]:start[t + 1]]``."""
+        start = np.concatenate(([0], np.cumsum(self.tile_sizes()))).astype(np.int64)
+        neurons = np.empty(int(start[-1]), dtype=np.int64)
+        neurons[start[self.tile_of_neurons()] + self.compartment_of_neurons()] = np.arange(neurons.size)
+        return neurons, start
 
 
 def even_edges(size: int, n_blocks: int) -> tuple[int, ...]:

@@ -34,28 +34,29 @@ def pack_pieces(usage: np.ndarray, profile: np.ndarray, threshold: np.ndarray,
     used = np.zeros((n, len(ADDITIVE)), dtype=np.int64)
     has_profile = np.zeros((n, int(profile.max(initial=0)) + 1), dtype=bool)
     has_threshold = np.zeros((n, int(threshold.max(initial=0)) + 1), dtype=bool)
+    n_profiles = np.zeros(n, dtype=np.int64)
+    n_thresholds = np.zeros(n, dtype=np.int64)
     core_of = np.full(n, -1, dtype=np.int64)
     # A core with less room on some resource than every piece needs there can take no piece:
-    # it is dropped from the search, which then scans only the cores still open.
+    # it is dropped from the search, which then scans only the cores still open (ascending).
     least = usage.min(axis=0) if n else np.zeros(len(ADDITIVE), dtype=np.int64)
     open_cores = np.zeros(0, dtype=np.int64)
     cores: list[list[int]] = []
     for piece in order:
-        k = len(cores)
-        fits = np.zeros(k, dtype=bool)
-        fits[open_cores] = (
-            np.all(used[open_cores] + usage[piece] <= limit, axis=1)
-            & (has_profile[open_cores, profile[piece]]
-               | (has_profile[open_cores].sum(axis=1) < limits["compartment_profiles"]))
-            & (has_threshold[open_cores, threshold[piece]]
-               | (has_threshold[open_cores].sum(axis=1) < limits["threshold_profiles"])))
-        core = _pick_core(fits, piece, neighbours, core_of)
-        if core == k:
+        fitting = open_cores[np.all(used[open_cores] <= limit - usage[piece], axis=1)]
+        fitting = fitting[(has_profile[fitting, profile[piece]]
+                           | (n_profiles[fitting] < limits["compartment_profiles"]))
+                          & (has_threshold[fitting, threshold[piece]]
+                             | (n_thresholds[fitting] < limits["threshold_profiles"]))]
+        core = _pick_core(fitting, piece, neighbours, core_of, len(cores))
+        if core == len(cores):
             cores.append([])
-            open_cores = np.append(open_cores, k)
+            open_cores = np.append(open_cores, core)
         cores[core].append(int(piece))
         core_of[piece] = core
         used[core] += usage[piece]
+        n_profiles[core] += not has_profile[core, profile[piece]]
+        n_thresholds[core] += not has_threshold[core, threshold[piece]]
         has_profile[core, profile[piece]] = True
         has_threshold[core, threshold[piece]] = True
         if np.any(limit - used[core] < least):
@@ -75,21 +76,21 @@ def _neighbours(n: int, traffic: np.ndarray | None) -> tuple[np.ndarray, np.ndar
     return ptr, b[order], w[order]
 
 
-def _pick_core(fits: np.ndarray, piece: int, neighbours, core_of: np.ndarray) -> int:
-    """The fitting core with most routes to ``piece`` (first fit on none; a new core if none fits)."""
-    where = np.flatnonzero(fits)
-    if where.size == 0:
-        return fits.size
+def _pick_core(fitting: np.ndarray, piece: int, neighbours, core_of: np.ndarray, n_cores: int) -> int:
+    """Of the ``fitting`` cores (ascending), the one with most routes to ``piece``, the lowest
+    on a tie; the first when none has any; a new core (``n_cores``) when none fits."""
+    if fitting.size == 0:
+        return n_cores
     if neighbours is not None:
         ptr, other, weight = neighbours
         cores = core_of[other[ptr[piece]:ptr[piece + 1]]]
-        placed = cores >= 0
-        if np.any(placed):
-            score = np.bincount(cores[placed], weight[ptr[piece]:ptr[piece + 1]][placed], fits.size)
-            score = np.where(fits, score, -1.0)
+        where = np.searchsorted(fitting, cores)
+        mine = (cores >= 0) & (fitting[np.minimum(where, fitting.size - 1)] == cores)
+        if np.any(mine):
+            score = np.bincount(where[mine], weight[ptr[piece]:ptr[piece + 1]][mine], fitting.size)
             if score.max() > 0:
-                return int(np.argmax(score))
-    return int(where[0])
+                return int(fitting[np.argmax(score)])
+    return int(fitting[0])
 
 
 def piece_traffic(pieces: list[Piece] | tuple[Piece, ...],

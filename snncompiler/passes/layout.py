@@ -52,17 +52,26 @@ def _count_groups(combined: np.ndarray, span: int) -> tuple[np.ndarray, np.ndarr
     return ids, first
 
 
+def _combined(keys: tuple[np.ndarray, ...]) -> tuple[np.ndarray, int] | None:
+    """Non-negative keys as one int64 key in lexicographic order (first key most
+    significant) and its span, or ``None`` when the spans multiply to :math:`2^{62}` or more."""
+    spans = [int(k.max()) + 1 if k.size else 1 for k in keys]
+    if np.prod([float(x) for x in spans]) >= 2.0**62:
+        return None
+    combined = np.zeros(keys[0].size, dtype=np.int64)
+    for k, span in zip(keys, spans):
+        combined = combined * span + k
+    return combined, int(np.prod([float(x) for x in spans]))
+
+
 def lex_groups(*keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Group ids of rows of equal non-negative keys (ids in lexicographic order) and the
     first index of each group."""
     if keys[0].size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    spans = [int(k.max()) + 1 for k in keys]
-    if np.prod([float(x) for x in spans]) < 2.0**62:
-        combined = np.zeros(keys[0].size, dtype=np.int64)
-        for k, span in zip(keys, spans):
-            combined = combined * span + k
-        span = int(np.prod([float(x) for x in spans]))
+    one = _combined(keys)
+    if one is not None:
+        combined, span = one
         if span <= 4 * combined.size:
             return _count_groups(combined, span)
         order = np.argsort(combined, kind="stable")
@@ -78,6 +87,13 @@ def lex_groups(*keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ids = np.empty(order.size, dtype=np.int64)
     ids[order] = np.cumsum(diff) - 1
     return ids, order[diff]
+
+
+def lex_order(*keys: np.ndarray) -> np.ndarray:
+    """``np.lexsort(keys[::-1])`` of non-negative integer keys (the first key most
+    significant), as one stable argsort of their combined key where it fits int64."""
+    one = _combined(keys)
+    return np.lexsort(keys[::-1]) if one is None else np.argsort(one[0], kind="stable")
 
 
 def unique_pairs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

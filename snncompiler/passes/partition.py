@@ -30,7 +30,7 @@ from snncompiler.ir.partitioning import (ADDITIVE, RESOURCES, CoreUsage, LayerPa
 from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
 from snncompiler.passes.layout import grid_shape
 from snncompiler.passes.core_packing import pack_pieces, piece_traffic
-from snncompiler.passes.tiling import TilingChoice, TilingEvaluator, choose_tiling, core_limits, layer_layout
+from snncompiler.passes.tiling import Fanout, TilingChoice, TilingEvaluator, choose_tiling, core_limits, layer_layout
 from snncompiler.schema import StrictOptions
 from snncompiler.target import Target
 
@@ -100,19 +100,22 @@ def _choose_all(evaluator: TilingEvaluator, headroom: float, granularity: int,
     fanouts: dict[int, np.ndarray] = {}
     for index in reversed(range(len(qgraph.layers))):
         layer = qgraph.layers[index]
+        consumers = _consumers(qgraph, layer.name)
         fanout = np.zeros(layer.n_neurons, dtype=np.int64)
-        for consumer in _consumers(qgraph, layer.name):
-            fanout += choices[consumer].layout.fanout(layer.n_neurons)
+        for consumer in consumers:
+            fanout += choices[consumer].costs.source_fanout
         fanouts[index] = fanout
-        choices[index] = choose_tiling(evaluator, index, fanout, headroom, granularity, tolerance)
+        choices[index] = choose_tiling(evaluator, index, Fanout(fanout, tuple((c, choices[c].tiling) for c in consumers)),
+                                       headroom, granularity, tolerance)
     return choices, fanouts
 
 
-def _pieces(qgraph: QuantizedGraph, choices: dict[int, TilingChoice], fanouts: dict[int, np.ndarray],
-            limits: dict[str, int]) -> tuple[list[Piece], list[LayerPartition]]:
+def _pieces(qgraph: QuantizedGraph, choices: dict[int, TilingChoice],
+            limits: dict[str, int]) -> tuple[list[Piece], list[tuple[int, ...]]]:
+    """Every used tile of every layer as a :class:`Piece`, and each layer's piece ids."""
     limit = np.array([limits[r] for r in ADDITIVE], dtype=np.int64)
     cp, tp = _profile_ids(list(qgraph.layers))
-    pieces, layer_parts = [], []
+    pieces, layer_pieces = [], []
     for index, layer in enumerate(qgraph.layers):
         choice, ids = choices[index], []
         for tile in np.flatnonzero(choice.usage[:, 0]):
@@ -123,10 +126,21 @@ def _pieces(qgraph: QuantizedGraph, choices: dict[int, TilingChoice], fanouts: d
                                 compartment_profile=int(cp[index]), threshold_profile=int(tp[index]),
                                 binding=ADDITIVE[int(np.argmax(frac))]))
             ids.append(pieces[-1].piece_id)
-        total = (choice.usage / limit).sum(axis=0)
-        layer_parts.append(LayerPartition(layer.name, layer.kind, layer.source, choice.tiling, choice.layout,
-                                          tuple(ids), ADDITIVE[int(np.argmax(total))], fanouts[index]))
-    return pieces, layer_parts
+        layer_pieces.append(tuple(ids))
+    return pieces, layer_pieces
+
+
+def _layer_parts(evaluator: TilingEvaluator, choices: dict[int, TilingChoice], fanouts: dict[int, np.ndarray],
+                 layer_pieces: list[tuple[int, ...]]) -> list[LayerPartition]:
+    """The winning tilings with their layouts (built here, once per layer)."""
+    parts = []
+    for index, layer in enumerate(evaluator.qgraph.layers):
+        choice = choices[index]
+        total = (choice.usage / evaluator.limit).sum(axis=0)
+        parts.append(LayerPartition(layer.name, layer.kind, layer.source, choice.tiling,
+                                    evaluator.layout(index, choice.tiling), layer_pieces[index],
+                                    ADDITIVE[int(np.argmax(total))], fanouts[index]))
+    return parts
 
 
 def _core_usage(pieces: list[Piece], packed: list[list[int]], limits: dict[str, int]) -> tuple[CoreUsage, ...]:
@@ -149,8 +163,8 @@ def partition(qgraph: QuantizedGraph, target: Target, options: PartitionOptions 
     A network whose lower bound exceeds :data:`HOPELESS_FACTOR` times the board's cores is
     refused at once (:class:`~snncompiler.errors.ResourceLimitError`); one merely over the
     board is partitioned, so that the place stage can report what was tried. Tries every ``(headroom, granularity)``
-    of ``options`` in order, stopping early once a
-    packing reaches the lower bound; keeps the fewest cores (then the fewest pieces). The
+    of ``options`` in order (packing each distinct set of tilings once), stopping early once
+    a packing reaches the lower bound; keeps the fewest cores (then the fewest pieces). The
     winner is packed again with traffic affinity (:func:`pack_pieces`), kept when it needs
     no more cores.
     """
@@ -165,27 +179,31 @@ def partition(qgraph: QuantizedGraph, target: Target, options: PartitionOptions 
             [f"{name}: {total} in all, {limit} per core: at least {cores} cores"
              for name, (total, limit, cores) in bound.per_resource.items() if cores > target.n_cores]
             + ["choose a bigger target (see `snnc targets`) or make the network smaller"])
-    best = None
+    best, packed_grids = None, set()
     settings = [(h, g) for h in options.headroom for g in options.granularity]
     for headroom, granularity in settings:
         if best is not None and best[0][0] <= bound.cores:
             break
         choices, fanouts = _choose_all(evaluator, headroom, granularity, options.tolerance)
-        pieces, layer_parts = _pieces(qgraph, choices, fanouts, limits)
+        grids = tuple(choices[index].tiling for index in sorted(choices))
+        if grids in packed_grids:  # the same pieces as a setting already packed
+            continue
+        packed_grids.add(grids)
+        pieces, layer_pieces = _pieces(qgraph, choices, limits)
         usage = np.array([p.usage for p in pieces], dtype=np.int64)
         profile = np.array([p.compartment_profile for p in pieces])
         threshold = np.array([p.threshold_profile for p in pieces])
         packed = pack_pieces(usage, profile, threshold, limits)
         key = (len(packed), len(pieces))
         if best is None or key < best[0]:
-            best = (key, pieces, layer_parts, packed)
-    _, pieces, layer_parts, packed = best
+            best = (key, pieces, (choices, fanouts, layer_pieces), packed)
+    _, pieces, winner, packed = best
+    layer_parts = _layer_parts(evaluator, *winner)
     usage = np.array([p.usage for p in pieces], dtype=np.int64)
     local = pack_pieces(usage, np.array([p.compartment_profile for p in pieces]),
                         np.array([p.threshold_profile for p in pieces]), limits,
                         piece_traffic(pieces, layer_parts))
     if len(local) <= len(packed):
-        best = (best[0], pieces, layer_parts, local)
-    _, pieces, layer_parts, packed = best
+        packed = local
     return Partitioning(target.name, limits, tuple(layer_parts), tuple(pieces),
                         _core_usage(pieces, packed, limits), bound)

@@ -84,45 +84,106 @@ def _stack(blocks: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, np.ndarray
     return np.stack([np.concatenate(col) for col in zip(*blocks)]), starts
 
 
-def conv_layout(layer: QuantizedLayer, tiling: Tiling, fmt: SynapseFormat, base_max: int) -> AxonLayout:
-    """The :class:`AxonLayout` of a conv layer under ``tiling`` (weight-shared lists)."""
-    c_in, h_in, w_in = layer.in_shape
+@dataclass(frozen=True, eq=False)
+class TileCosts:
+    """What a tiling costs, without its layout: per tile its input axons and synapse words,
+    per source neuron the output axons it needs (one per tile it feeds), and the
+    ``(source, tile)`` entries in all (input axons before merging)."""
+
+    tile_axons: np.ndarray
+    tile_words: np.ndarray
+    source_fanout: np.ndarray
+    n_entries: int
+
+    @classmethod
+    def of_layout(cls, layout: AxonLayout, n_sources: int) -> TileCosts:
+        return cls(layout.tile_axons(), layout.tile_words(), layout.fanout(n_sources),
+                   int(layout.entry_pre.size))
+
+
+@dataclass(frozen=True, eq=False)
+class _ConvBlocks:
+    """Per dimension of a conv tiling, the entry table of every block, stacked
+    (:func:`_channel_entries`, :func:`_dim_signatures`), and each block's first row."""
+
+    chans: np.ndarray
+    c_start: np.ndarray
+    rows: np.ndarray
+    r_start: np.ndarray
+    cols: np.ndarray
+    q_start: np.ndarray
+
+    @classmethod
+    def of(cls, layer: QuantizedLayer, tiling: Tiling) -> _ConvBlocks:
+        _, h_in, w_in = layer.in_shape
+        kh, kw = layer.weight.shape[2:]
+        w = layer.weight
+        uniform_rows = bool(np.all(w == w[:, :, :1, :]))
+        uniform_cols = bool(np.all(w == w[:, :, :, :1]))
+        ce, re, qe = tiling.channel_edges, tiling.row_edges, tiling.col_edges
+        sig_ids: dict = {}
+        chans, c_start = _stack([_channel_entries(layer, ce[b], ce[b + 1], sig_ids) for b in range(len(ce) - 1)])
+        rows, r_start = _stack([_dim_signatures(h_in, re[b], re[b + 1], kh, layer.stride[0],
+                                                layer.padding[0], uniform_rows) for b in range(len(re) - 1)])
+        cols, q_start = _stack([_dim_signatures(w_in, qe[b], qe[b + 1], kw, layer.stride[1],
+                                                layer.padding[1], uniform_cols) for b in range(len(qe) - 1)])
+        return cls(chans, c_start, rows, r_start, cols, q_start)
+
+    def classes(self, tiling: Tiling) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        """Per dimension ``(class of every block, first block of every class)``: blocks of one
+        class give their tiles the same axons and lists. A block's class is the content of
+        what its entries contribute to a tile's patterns and bases: channel blocks
+        ``(t_c, sig, o_lo - c_0)``, row blocks ``(sig, base)``, column blocks ``(t_w, sig, base)``."""
+        def group(keys: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
+            ids: dict[bytes, int] = {}
+            of = np.array([ids.setdefault(k, len(ids)) for k in keys], dtype=np.int64)
+            return of, np.unique(of, return_index=True)[1]
+
+        ce = np.asarray(tiling.channel_edges)
+        chans = [(np.array([ce[b + 1] - ce[b]]), self.chans[1, lo:hi], self.chans[2, lo:hi] - ce[b])
+                 for b, (lo, hi) in enumerate(zip(self.c_start[:-1], self.c_start[1:]))]
+        rows = [(self.rows[1, lo:hi], self.rows[2, lo:hi]) for lo, hi in zip(self.r_start[:-1], self.r_start[1:])]
+        qe = np.asarray(tiling.col_edges)
+        cols = [(np.array([qe[b + 1] - qe[b]]), self.cols[1, lo:hi], self.cols[2, lo:hi])
+                for b, (lo, hi) in enumerate(zip(self.q_start[:-1], self.q_start[1:]))]
+        return tuple(group([b"|".join(np.asarray(a, np.int64).tobytes() for a in key) for key in dim])
+                     for dim in (chans, rows, cols))
+
+
+def _tile_entries(blocks: _ConvBlocks, cb: np.ndarray, rb: np.ndarray,
+                  qb: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Every (tile, channel entry, row entry, column entry) of the tiles whose blocks are
+    ``(cb, rb, qb)``, tile by tile and in ``(channel, row, column)`` order inside a tile:
+    a tile takes the product of its blocks' entry ranges ``[start[b], start[b + 1])``."""
+    n_c, n_r, n_q = (np.diff(start) for start in (blocks.c_start, blocks.r_start, blocks.q_start))
+    per_rq = n_r[rb] * n_q[qb]
+    count = n_c[cb] * per_rq
+    tile_of = np.repeat(np.arange(count.size, dtype=np.int64), count)
+    f = np.arange(tile_of.size, dtype=np.int64) - np.repeat(np.cumsum(count) - count, count)
+    f_rq, width = f % per_rq[tile_of], n_q[qb][tile_of]
+    return (tile_of, blocks.c_start[cb][tile_of] + f // per_rq[tile_of],
+            blocks.r_start[rb][tile_of] + f_rq // width, blocks.q_start[qb][tile_of] + f_rq % width)
+
+
+def _conv_tiles_layout(layer: QuantizedLayer, tiling: Tiling, blocks: _ConvBlocks, cb: np.ndarray,
+                       rb: np.ndarray, qb: np.ndarray, fmt: SynapseFormat, base_max: int) -> AxonLayout:
+    """The :class:`AxonLayout` of the tiles whose blocks are ``(cb, rb, qb)`` (tile ``t`` of
+    the layout is the ``t``-th of them)."""
+    _, h_in, w_in = layer.in_shape
     kh, kw = layer.weight.shape[2:]
-    w = layer.weight
-    uniform_rows = bool(np.all(w == w[:, :, :1, :]))
-    uniform_cols = bool(np.all(w == w[:, :, :, :1]))
-    n_cb, n_rb, n_qb = tiling.grid
-    ce, re, qe = tiling.channel_edges, tiling.row_edges, tiling.col_edges
-    sig_ids: dict = {}
-    chans, c_start = _stack([_channel_entries(layer, ce[b], ce[b + 1], sig_ids) for b in range(n_cb)])
-    rows, r_start = _stack([_dim_signatures(h_in, re[b], re[b + 1], kh, layer.stride[0],
-                                            layer.padding[0], uniform_rows) for b in range(n_rb)])
-    cols, q_start = _stack([_dim_signatures(w_in, qe[b], qe[b + 1], kw, layer.stride[1],
-                                            layer.padding[1], uniform_cols) for b in range(n_qb)])
-    parts = []
-    for tile in range(tiling.n_tiles):
-        cb, rb, qb = tile // (n_rb * n_qb), (tile // n_qb) % n_rb, tile % n_qb
-        kc = np.arange(c_start[cb], c_start[cb + 1])
-        kr = np.arange(r_start[rb], r_start[rb + 1])
-        kq = np.arange(q_start[qb], q_start[qb + 1])
-        if not (kc.size and kr.size and kq.size):
-            continue
-        t_w, t_c = qe[qb + 1] - qe[qb], ce[cb + 1] - ce[cb]
-        shape = (kc.size, kr.size, kq.size)
-        pre = (chans[0, kc][:, None, None] * h_in + rows[0, kr][None, :, None]) * w_in + cols[0, kq]
-        base = ((rows[2, kr][None, :, None] * t_w + cols[2, kq]) * t_c
-                + (chans[2, kc] - ce[cb])[:, None, None])
-        parts.append((pre.ravel(), np.full(pre.size, tile),
-                      np.broadcast_to(kc[:, None, None], shape).ravel(),
-                      np.broadcast_to(kr[None, :, None], shape).ravel(),
-                      np.broadcast_to(kq[None, None, :], shape).ravel(),
-                      np.full(pre.size, t_w * (layer.out_shape[0] + 1) + t_c), base.ravel()))
-    if not parts:
+    chans, rows, cols = blocks.chans, blocks.rows, blocks.cols
+    tile_of, kc, kr, kq = _tile_entries(blocks, cb, rb, qb)
+    if tile_of.size == 0:
         raise GraphError(f"layer {layer.name} ({layer.op}): every kernel tap falls in the padding "
                          f"(input {tuple(layer.in_shape)}, kernel {kh}x{kw}, stride "
                          f"{tuple(layer.stride)}, padding {tuple(layer.padding)}), so no input reaches it",
                          ["make the padding smaller than the kernel, or the input larger"])
-    pre, tile_of, kc, kr, kq, tshape, base = (np.concatenate(col) for col in zip(*parts))
+    c0 = np.asarray(tiling.channel_edges)[cb][tile_of]
+    t_w = np.diff(tiling.col_edges)[qb][tile_of]
+    t_c = np.diff(tiling.channel_edges)[cb][tile_of]
+    pre = (chans[0, kc] * h_in + rows[0, kr]) * w_in + cols[0, kq]
+    base = (rows[2, kr] * t_w + cols[2, kq]) * t_c + chans[2, kc] - c0
+    tshape = t_w * (layer.out_shape[0] + 1) + t_c
     pattern, first = lex_groups(chans[1, kc], rows[1, kr], cols[1, kq], tshape)
     t_w, t_c = tshape[first] // (layer.out_shape[0] + 1), tshape[first] % (layer.out_shape[0] + 1)
     c, r, q = kc[first], kr[first], kq[first]
@@ -130,7 +191,34 @@ def conv_layout(layer: QuantizedLayer, tiling: Tiling, fmt: SynapseFormat, base_
                             a0=rows[4, r], n_c=cols[3, q], b0=cols[4, q], t_w=t_w, t_c=t_c)
     ptr, offset, _ = conv_synapses(layer, patterns, np.arange(first.size))
     _, words = fmt.best_storage(ptr, offset)
-    return build_layout(pre, tile_of, pattern, base, words, tiling.n_tiles, base_max, patterns)
+    return build_layout(pre, tile_of, pattern, base, words, cb.size, base_max, patterns)
+
+
+def conv_layout(layer: QuantizedLayer, tiling: Tiling, fmt: SynapseFormat, base_max: int) -> AxonLayout:
+    """The :class:`AxonLayout` of a conv layer under ``tiling`` (weight-shared lists)."""
+    cb, rb, qb = (axis.ravel() for axis in np.indices(tiling.grid))
+    return _conv_tiles_layout(layer, tiling, _ConvBlocks.of(layer, tiling), cb, rb, qb, fmt, base_max)
+
+
+def conv_tile_costs(layer: QuantizedLayer, tiling: Tiling, fmt: SynapseFormat, base_max: int) -> TileCosts:
+    r""":class:`TileCosts` of a conv layer under ``tiling``, equal to those of
+    :func:`conv_layout` but from one tile per combination of block classes
+    (:meth:`_ConvBlocks.classes`; a regular grid has a handful per dimension). Every tile feeds
+    on the product of its blocks' entries, so a source pixel ``(c, y, x)`` feeds
+    :math:`f_c(c) f_r(y) f_q(x)` tiles (``f``: how many blocks of that dimension it enters),
+    and the entries number :math:`E_c E_r E_q`."""
+    blocks = _ConvBlocks.of(layer, tiling)
+    (c_of, c_rep), (r_of, r_rep), (q_of, q_rep) = blocks.classes(tiling)
+    kc, kr, kq = (np.indices((c_rep.size, r_rep.size, q_rep.size)).reshape(3, -1))
+    reps = _conv_tiles_layout(layer, tiling, blocks, c_rep[kc], r_rep[kr], q_rep[kq], fmt, base_max)
+    cb, rb, qb = (axis.ravel() for axis in np.indices(tiling.grid))
+    rep_of_tile = (c_of[cb] * r_rep.size + r_of[rb]) * q_rep.size + q_of[qb]
+    c_in, h_in, w_in = layer.in_shape
+    f_c, f_r, f_q = (np.bincount(table[0], minlength=size).astype(np.int64)
+                     for table, size in ((blocks.chans, c_in), (blocks.rows, h_in), (blocks.cols, w_in)))
+    return TileCosts(tile_axons=reps.tile_axons()[rep_of_tile], tile_words=reps.tile_words()[rep_of_tile],
+                     source_fanout=(f_c[:, None, None] * f_r[None, :, None] * f_q[None, None, :]).ravel(),
+                     n_entries=blocks.chans.shape[1] * blocks.rows.shape[1] * blocks.cols.shape[1])
 
 
 def conv_synapses(layer: QuantizedLayer, patterns: ConvPatterns,

@@ -30,6 +30,7 @@ import pymetis
 from snncompiler.errors import PlacementError
 from snncompiler.ir.partitioning import ADDITIVE, Partitioning
 from snncompiler.ir.placement import Placement
+from snncompiler.ir.tables import expand_ranges
 from snncompiler.passes.layout import unique_pairs
 from snncompiler.passes.core_packing import piece_traffic
 from snncompiler.target import Target, list_target_names, load_target
@@ -67,15 +68,31 @@ def _inter_chip(traffic: np.ndarray, chip: np.ndarray) -> int:
     return int(traffic[cross, 2].sum())
 
 
-def _refine_pair(traffic: np.ndarray, chip: np.ndarray, a: int, b: int, seed: int) -> np.ndarray:
-    """Kernighan-Lin between chips ``a`` and ``b`` (sizes kept); returns the new chip array."""
+def _incident_edges(traffic: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR ``(ptr, edge)`` over cores of the traffic rows between two different cores that
+    touch each core."""
+    edge = np.flatnonzero(traffic[:, 0] != traffic[:, 1]) if traffic.size else np.zeros(0, np.int64)
+    ends = np.concatenate([traffic[edge, 0], traffic[edge, 1]]) if edge.size else np.zeros(0, np.int64)
+    order = np.argsort(ends, kind="stable")
+    ptr = np.concatenate(([0], np.cumsum(np.bincount(ends, minlength=n))))
+    return ptr, np.concatenate([edge, edge])[order]
+
+
+def _refine_pair(traffic: np.ndarray, incident: tuple[np.ndarray, np.ndarray], chip: np.ndarray,
+                 a: int, b: int, seed: int) -> np.ndarray:
+    """Kernighan-Lin between chips ``a`` and ``b`` (sizes kept); returns the new chip array,
+    kept when it cuts fewer routes (only routes touching the two chips can change)."""
     nodes = np.flatnonzero((chip == a) | (chip == b))
     if nodes.size < 2 or nodes.size > _KL_MAX_NODES:
         return chip
-    inside = np.isin(traffic[:, 0], nodes) & np.isin(traffic[:, 1], nodes) & (traffic[:, 0] != traffic[:, 1])
+    ptr, edge = incident
+    touching = np.unique(edge[expand_ranges(ptr[nodes], ptr[nodes + 1] - ptr[nodes])])
+    rows = traffic[touching]
+    ends = chip[rows[:, :2]]
+    inside = np.all((ends == a) | (ends == b), axis=1)
     graph = nx.Graph()
     graph.add_nodes_from(int(n) for n in nodes)
-    for u, v, w in traffic[inside]:
+    for u, v, w in rows[inside]:
         prev = graph.get_edge_data(int(u), int(v), {"weight": 0})["weight"]
         graph.add_edge(int(u), int(v), weight=prev + int(w))
     start = ({int(n) for n in nodes if chip[n] == a}, {int(n) for n in nodes if chip[n] == b})
@@ -83,7 +100,7 @@ def _refine_pair(traffic: np.ndarray, chip: np.ndarray, a: int, b: int, seed: in
         graph, partition=start, weight="weight", seed=seed)
     new = chip.copy()
     new[list(side_a)], new[list(side_b)] = a, b
-    return new if _inter_chip(traffic, new) < _inter_chip(traffic, chip) else chip
+    return new if _inter_chip(rows, new) < _inter_chip(rows, chip) else chip
 
 
 def _fitting_targets(n_cores: int, target: Target) -> list[str]:
@@ -223,8 +240,9 @@ def place(partitioning: Partitioning, target: Target, seed: int = 0) -> Placemen
         metis = metis_chips(traffic, n, n_chips, per_chip, seed)
         if _inter_chip(traffic, metis) < _inter_chip(traffic, chip):
             chip = metis
+    incident = _incident_edges(traffic, n)
     for a, b in _exchanging_pairs(traffic, chip):
-        chip = _refine_pair(traffic, chip, a, b, seed)
+        chip = _refine_pair(traffic, incident, chip, a, b, seed)
     core = np.zeros(n, dtype=np.int64)
     for c in np.unique(chip):
         members = np.flatnonzero(chip == c)

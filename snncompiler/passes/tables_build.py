@@ -22,7 +22,7 @@ from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
 from snncompiler.ir.tables import (CompartmentTable, CoreTables, InputAxonTable, LayerInfo,
                                    NeuronAddresses, Routes, SynapseTable, Tables, core_key,
                                    event_map_of)
-from snncompiler.passes.layout import grid_shape
+from snncompiler.passes.layout import lex_order
 from snncompiler.passes.patterns import conv_synapses, dense_synapses
 from snncompiler.passes.place import tile_pieces
 from snncompiler.target import Target
@@ -54,19 +54,25 @@ def _slots(placement: Placement) -> _PieceSlots:
     return _PieceSlots(**out)
 
 
-def _piece_lists(layer: QuantizedLayer, lp: LayerPartition, tile: int, shift0: int,
-                 fmt: SynapseFormat) -> tuple[np.ndarray, ...]:
-    """``(lengths, offset, weight, storage, words)`` of a piece's list copies, in list order."""
+#: Per ``(layer index, pattern ids)``, a conv piece's lists before their shifts: tiles of one
+#: class (:meth:`~snncompiler.passes.patterns._ConvBlocks.classes`) share them.
+_ListCache = dict[tuple[int, bytes], tuple[np.ndarray, ...]]
+
+
+def _piece_lists(layer: QuantizedLayer, index: int, lp: LayerPartition, tile: int, shift0: int,
+                 fmt: SynapseFormat, cache: _ListCache) -> tuple[np.ndarray, ...]:
     layout = lp.layout
     mine = layout.lists_of(tile)
     ids = layout.list_pattern[mine]
     if layer.kind == "dense":
         ptr, offset, weight, storage = dense_synapses(layer, lp.tiling, layout.patterns, ids)
-        words = fmt.csr_words(ptr, offset, storage)
+        lengths, words = np.diff(ptr), fmt.csr_words(ptr, offset, storage)
     else:
-        ptr, offset, weight = conv_synapses(layer, layout.patterns, ids)
-        storage, words = fmt.best_storage(ptr, offset)
-    lengths = np.diff(ptr)
+        key = (index, ids.tobytes())
+        if key not in cache:
+            ptr, offset, weight = conv_synapses(layer, layout.patterns, ids)
+            cache[key] = (np.diff(ptr), offset, weight, *fmt.best_storage(ptr, offset))
+        lengths, offset, weight, storage, words = cache[key]
     offset = offset + np.repeat(layout.list_shift[mine] + shift0, lengths)
     return lengths, offset, weight, storage, words
 
@@ -88,7 +94,7 @@ def _routes(placement: Placement, slots: _PieceSlots, source: str) -> tuple[np.n
     if not cols:
         return tuple(np.zeros(0, np.int64) for _ in range(4))
     pre, chip, core, axon = (np.concatenate(c) for c in zip(*cols))
-    order = np.lexsort((axon, core, chip, pre))
+    order = lex_order(pre, chip, core, axon)
     return pre[order], chip[order], core[order], axon[order]
 
 
@@ -99,39 +105,42 @@ def _csr(n_sources: int, source: np.ndarray, chip, core, axon) -> Routes:
 
 
 def _compartments(qgraph: QuantizedGraph, placement: Placement, members: tuple[int, ...],
-                  vmin: int, vmax: int) -> CompartmentTable:
+                  by_compartment: list[tuple[np.ndarray, np.ndarray]]) -> CompartmentTable:
     parts = placement.partitioning
     cols = {k: [] for k in ("layer", "neuron", "bias_mant", "bias_exp", "key")}
     for p in members:
         piece = parts.pieces[p]
         layer = qgraph.layers[piece.layer_index]
-        lp = parts.layers[piece.layer_index]
-        neurons = lp.tiling.neurons(piece.tile, grid_shape(layer))
+        order, start = by_compartment[piece.layer_index]
+        neurons = order[start[piece.tile]:start[piece.tile + 1]]
         c = layer.compartment
         cols["layer"].append(np.full(neurons.size, piece.layer_index))
         cols["neuron"].append(neurons)
-        cols["bias_mant"].append(c.bias_for(layer.n_neurons)[neurons])
+        cols["bias_mant"].append(c.bias_mant[neurons] if c.bias_mant.size else np.zeros(neurons.size, np.int64))
         cols["bias_exp"].append(np.full(neurons.size, c.bias_exp))
-        cols["key"].append(np.tile([c.decay_u, c.decay_v, c.refract_delay, c.vth_mant], (neurons.size, 1)))
+        cols["key"].append((c.decay_u, c.decay_v, c.refract_delay, c.vth_mant))
+    keys = cols.pop("key")
     arrays = {k: np.concatenate(v).astype(np.int64) for k, v in cols.items()}
-    profiles, profile = np.unique(arrays["key"], axis=0, return_inverse=True)
+    profiles, piece_profile = np.unique(np.array(keys, np.int64), axis=0, return_inverse=True)
+    profile = np.repeat(piece_profile.ravel(), [n.size for n in cols["neuron"]])
     thresholds, threshold = np.unique(profiles[:, 3], return_inverse=True)
     return CompartmentTable(
         layer=arrays["layer"], neuron=arrays["neuron"], profile=profile.ravel().astype(np.int64),
         bias_mant=arrays["bias_mant"], bias_exp=arrays["bias_exp"],
         profile_decay_u=profiles[:, 0].copy(), profile_decay_v=profiles[:, 1].copy(),
         profile_refract_delay=profiles[:, 2].copy(), profile_threshold=threshold.astype(np.int64),
-        threshold_vth_mant=thresholds.astype(np.int64), vmin=vmin, vmax=vmax)
+        threshold_vth_mant=thresholds.astype(np.int64), vmin=qgraph.vmin, vmax=qgraph.vmax)
 
 
-def _synapses_and_axons(qgraph, placement, members, slots, fmt) -> tuple[SynapseTable, InputAxonTable]:
+def _synapses_and_axons(qgraph, placement, members, slots, fmt,
+                        cache: _ListCache) -> tuple[SynapseTable, InputAxonTable]:
     parts = placement.partitioning
     lists, axon_list, axon_base = [], [], []
     for p in members:
         piece = parts.pieces[p]
         lp = parts.layers[piece.layer_index]
-        lists.append(_piece_lists(qgraph.layers[piece.layer_index], lp, piece.tile,
-                                  int(slots.compartment[p]), fmt))
+        lists.append(_piece_lists(qgraph.layers[piece.layer_index], piece.layer_index, lp, piece.tile,
+                                  int(slots.compartment[p]), fmt, cache))
         mine = lp.layout.axons_of(piece.tile)
         first_list = np.searchsorted(lp.layout.list_tile, piece.tile)
         axon_list.append(lp.layout.axon_list[mine] - first_list + slots.list[p])
@@ -154,17 +163,14 @@ def build_tables(qgraph: QuantizedGraph, placement: Placement, target: Target) -
     for index, layer in enumerate(qgraph.layers):
         lp = parts.layers[index]
         piece = tile_pieces(parts, index)[lp.tiling.tile_of_neurons()]
-        tile_start = {t: lp.tiling.neurons(t, grid_shape(layer)) for t in range(lp.tiling.n_tiles)}
-        compartment = np.empty(layer.n_neurons, dtype=np.int64)
-        for t, neurons in tile_start.items():
-            compartment[neurons] = np.arange(neurons.size)
-        compartment += slots.compartment[piece]
+        compartment = lp.tiling.compartment_of_neurons() + slots.compartment[piece]
         vcore = slots.core[piece]
         addresses.append(NeuronAddresses(layer.name, placement.chip[vcore], placement.core[vcore], compartment))
-    cores = []
+    cores, lists = [], {}
+    by_compartment = [lp.tiling.neurons_by_compartment() for lp in parts.layers]
     for c in parts.cores:
-        comps = _compartments(qgraph, placement, c.pieces, qgraph.vmin, qgraph.vmax)
-        synapses, axons = _synapses_and_axons(qgraph, placement, c.pieces, slots, fmt)
+        comps = _compartments(qgraph, placement, c.pieces, by_compartment)
+        synapses, axons = _synapses_and_axons(qgraph, placement, c.pieces, slots, fmt, lists)
         cores.append((int(placement.chip[c.index]), int(placement.core[c.index]), comps, synapses, axons))
     tables = _with_output_axons(qgraph, placement, slots, addresses, cores)
     pre, chip, core, axon = _routes(placement, slots, qgraph.input_name)
@@ -188,7 +194,7 @@ def _with_output_axons(qgraph, placement, slots, addresses, cores) -> list[CoreT
     cores = sorted(cores, key=lambda x: (x[0], x[1]))
     keys = core_key(np.array([c[0] for c in cores], np.int64), np.array([c[1] for c in cores], np.int64))
     pos = np.searchsorted(keys, core_key(src_chip, src_core))
-    order = np.lexsort((src_comp, pos))
+    order = lex_order(pos, src_comp)
     pos, src_comp, chip, core, axon = pos[order], src_comp[order], chip[order], core[order], axon[order]
     bounds = np.searchsorted(pos, np.arange(len(cores) + 1))
     tables = []

@@ -25,7 +25,7 @@ from snncompiler.errors import ResourceLimitError
 from snncompiler.ir.partitioning import ADDITIVE, AxonLayout, Tiling, even_edges
 from snncompiler.ir.qgraph import QuantizedGraph, QuantizedLayer
 from snncompiler.passes.layout import grid_shape
-from snncompiler.passes.patterns import conv_layout, dense_layout
+from snncompiler.passes.patterns import TileCosts, conv_layout, conv_tile_costs, dense_layout
 from snncompiler.target import Target
 
 #: Score charged per tile, so that of two equally full tilings the one with fewer, fuller
@@ -69,11 +69,11 @@ def _entries_proxy(layer: QuantizedLayer, tiling: Tiling) -> int:
     for dim, (edges, k) in enumerate(((tiling.row_edges, kh), (tiling.col_edges, kw))):
         size, stride, pad = layer.in_shape[1 + dim], layer.stride[dim], layer.padding[dim]
         y = np.arange(size)
-        lo_out = -((k - 1 - y - pad) // stride)
-        hi_out = (y + pad) // stride
-        e = np.asarray(edges)
-        total *= int(sum(np.count_nonzero((np.maximum(lo_out, e[b]) <= np.minimum(hi_out, e[b + 1] - 1)))
-                         for b in range(e.size - 1)))
+        lo_out = np.maximum(-((k - 1 - y - pad) // stride), 0)
+        hi_out = np.minimum((y + pad) // stride, edges[-1] - 1)
+        reach = lo_out <= hi_out  # input y feeds the blocks holding outputs lo_out..hi_out
+        block = np.searchsorted(np.asarray(edges), np.stack([lo_out[reach], hi_out[reach]]), side="right")
+        total *= int((block[1] - block[0] + 1).sum())
     return total
 
 
@@ -98,40 +98,71 @@ def candidate_tilings(layer: QuantizedLayer, cap: int, keep: int = 4) -> list[Ti
 
 
 @dataclass(frozen=True, eq=False)
+class Fanout:
+    """Output axons each neuron of a layer needs (one per consumer tile it feeds), and what
+    fixes them: the ``(layer index, tiling)`` of every consumer."""
+
+    counts: np.ndarray
+    key: tuple[tuple[int, Tiling], ...]
+
+
+@dataclass(frozen=True, eq=False)
 class TilingChoice:
     tiling: Tiling
-    layout: AxonLayout
+    costs: TileCosts
     usage: np.ndarray
     score: float
 
 
 class TilingEvaluator:
-    """Layouts and their fanout-independent usage, cached per ``(layer, tiling)``."""
+    """Fanout-independent costs per ``(layer, tiling)``, cached; the layout itself is built
+    only for the tilings asked for (:meth:`layout`): for conv layers the costs come without
+    it (:func:`~snncompiler.passes.patterns.conv_tile_costs`)."""
 
     def __init__(self, qgraph: QuantizedGraph, target: Target) -> None:
         self.qgraph, self.target = qgraph, target
         self.limits = core_limits(target)
         self.limit = np.array([self.limits[r] for r in ADDITIVE], dtype=np.int64)
-        self.cache: dict[tuple[int, Tiling], tuple[AxonLayout, np.ndarray, np.ndarray, int]] = {}
+        self.cache: dict[tuple[int, Tiling], tuple[TileCosts, np.ndarray, np.ndarray, int]] = {}
+        self._layouts: dict[tuple[int, Tiling], AxonLayout] = {}
+        self._choices: dict[tuple, TilingChoice] = {}
 
-    def choice(self, index: int, tiling: Tiling, fanout: np.ndarray) -> TilingChoice:
+    def layout(self, index: int, tiling: Tiling) -> AxonLayout:
+        key = (index, tiling)
+        if key not in self._layouts:
+            self._layouts[key] = layer_layout(self.qgraph.layers[index], tiling, self.target)
+        return self._layouts[key]
+
+    def _costs(self, index: int, tiling: Tiling) -> TileCosts:
+        layer = self.qgraph.layers[index]
+        if layer.kind == "dense":
+            return TileCosts.of_layout(self.layout(index, tiling), self.qgraph.source_size(layer))
+        core = self.target.chip.core
+        return conv_tile_costs(layer, tiling, SynapseFormat.of(self.target), core.axon_compartment_base_max)
+
+    def choice(self, index: int, tiling: Tiling, fanout: Fanout) -> TilingChoice:
+        """The tiling's usage and score given the layer's fanout, cached by what fixes both."""
+        memo = (index, tiling, fanout.key)
+        if memo not in self._choices:
+            self._choices[memo] = self._choice(index, tiling, fanout.counts)
+        return self._choices[memo]
+
+    def _choice(self, index: int, tiling: Tiling, fanout: np.ndarray) -> TilingChoice:
         key = (index, tiling)
         if key not in self.cache:
-            layer = self.qgraph.layers[index]
-            layout = layer_layout(layer, tiling, self.target)
-            usage = np.stack([tiling.tile_sizes(), layout.tile_axons(), np.zeros(tiling.n_tiles, np.int64),
-                              layout.tile_words()], axis=1)
-            on_cores = layer.source != self.qgraph.input_name
-            src_axons = int(layout.entry_pre.size) if on_cores else 0
-            self.cache[key] = (layout, usage, tiling.tile_of_neurons(), src_axons)
-        layout, usage, tile_of, src_axons = self.cache[key]
+            costs = self._costs(index, tiling)
+            usage = np.stack([tiling.tile_sizes(), costs.tile_axons, np.zeros(tiling.n_tiles, np.int64),
+                              costs.tile_words], axis=1)
+            on_cores = self.qgraph.layers[index].source != self.qgraph.input_name
+            self.cache[key] = (costs, usage, tiling.tile_of_neurons(), costs.n_entries if on_cores else 0)
+        costs, usage, tile_of, src_axons = self.cache[key]
         usage = usage.copy()
         usage[:, ADDITIVE.index("output_axons")] = np.bincount(tile_of, fanout, tiling.n_tiles).astype(np.int64)
         score = float((usage / self.limit).max(axis=1).sum() + src_axons / self.limits["output_axons"]
                       + _TILE_COST * tiling.n_tiles)
-        return TilingChoice(tiling, layout, usage, score)
+        return TilingChoice(tiling, costs, usage, score)
 
-    def best(self, index: int, tilings: list[Tiling], fanout: np.ndarray, limit: np.ndarray):
+    def best(self, index: int, tilings: list[Tiling], fanout: Fanout, limit: np.ndarray):
         """The best-scoring tiling whose tiles all fit ``limit``, and the worst misfit seen."""
         best, misfit = None, None
         for tiling in tilings:
@@ -144,7 +175,7 @@ class TilingEvaluator:
         return best, misfit
 
 
-def _dense_search(evaluator: TilingEvaluator, index: int, fanout: np.ndarray, limit: np.ndarray):
+def _dense_search(evaluator: TilingEvaluator, index: int, fanout: Fanout, limit: np.ndarray):
     """The fewest neuron blocks ``k`` whose tiles fit ``limit`` (exponential then binary
     search; usage per tile shrinks as ``k`` grows), and the better of ``k`` and ``k + 1``."""
     n = evaluator.qgraph.layers[index].n_neurons
@@ -173,7 +204,7 @@ def _dense_search(evaluator: TilingEvaluator, index: int, fanout: np.ndarray, li
     return best, misfit
 
 
-def _search(evaluator: TilingEvaluator, index: int, fanout: np.ndarray, limit: np.ndarray):
+def _search(evaluator: TilingEvaluator, index: int, fanout: Fanout, limit: np.ndarray):
     """The best tiling fitting ``limit`` at the largest tile size that has one."""
     layer = evaluator.qgraph.layers[index]
     if layer.kind == "dense":
@@ -187,7 +218,7 @@ def _search(evaluator: TilingEvaluator, index: int, fanout: np.ndarray, limit: n
     return None, misfit
 
 
-def choose_tiling(evaluator: TilingEvaluator, index: int, fanout: np.ndarray, headroom: float,
+def choose_tiling(evaluator: TilingEvaluator, index: int, fanout: Fanout, headroom: float,
                   granularity: int, tolerance: float) -> TilingChoice:
     """A layer's tiling (module docstring): the best grid whose tiles fit ``headroom`` of the
     non-compartment limits (else the full limits) at the largest tile size that has one,
