@@ -61,6 +61,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "the default) or motion (every layer set by hand to compute the "
                              "direction of motion, dodging/motion_init.py; the shipped weights "
                              "are this start, written with --epochs 0)")
+    parser.add_argument("--fit-gains", type=bounded(int, 0, 1 << 24), default=0, metavar="N",
+                        help="with --init motion: fit the start's four layer gains to the "
+                             "window by grid search on the first N samples of the training "
+                             "split (dodging/motion_fit.py; validation never seen), before "
+                             "the epochs (default 0: the default gains)")
     parser.add_argument("--threads", type=count(1024), default=None,
                         help="torch CPU threads (default: torch's choice; 1 is fastest on a "
                              "machine shared with other jobs)")
@@ -89,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = TrainConfig(window_ms=args.window, epochs=args.epochs, batch=args.batch,
                          lr=args.lr, seed=args.seed, n_train=args.n_train,
-                         kep_fraction=args.kep_fraction, init=args.init)
+                         kep_fraction=args.kep_fraction, init=args.init, fit_gains=args.fit_gains)
     summary_path = args.output.with_suffix(".json")
     for path in (args.output, summary_path):  # before any work
         check_output_file(path, "the training output")

@@ -38,7 +38,9 @@ linear; the average pools are fixed) so that the network computes the direction 
 The gains :data:`GAINS` keep every layer below saturation: a layer that fires at every step
 where it is active passes the same count for weak and strong motion, and the difference is
 lost (measured: with :math:`g_2 = 0.6` the second pool decides 75.5% of the windows below,
-with 0.05 86%).
+with 0.05 86%). They were set by hand at W = 100; :mod:`snncompiler.dodging.motion_fit`
+fits them to a window on training samples (``snnc train --init motion --fit-gains N``), which
+the shipped weights use.
 
 **What it reaches, untrained** (float model; the training balls of the crossing data,
 ``models/dodgenet_training.md`` has the runs): see there for the per-layer shares and
@@ -145,16 +147,29 @@ def direction_readout(out_features: int, in_features: int, channels: int) -> tor
     return torch.stack([sign, -sign])
 
 
+def unit_weights(model: nn.Module, layer: int) -> torch.Tensor:
+    """The weights of synapse layer ``layer`` (0-3: steps 1-4 of the module docstring) of
+    the motion pathway at gain 1."""
+    conv1, conv2, fc1, fc2 = synapse_layers(model)
+    if layer == 0:
+        return motion_kernels(conv1.out_channels, conv1.in_channels // conv1.groups, conv1.kernel_size)
+    if layer == 1:
+        return opponent_kernels(conv2.out_channels, conv2.in_channels // conv2.groups, conv2.kernel_size)
+    if layer == 2:
+        return channel_sums(fc1.out_features, fc1.in_features, conv2.out_channels)
+    return direction_readout(fc2.out_features, fc2.in_features, conv2.out_channels)
+
+
+def set_layer_gain(model: nn.Module, layer: int, gain: float) -> None:
+    """Set synapse layer ``layer`` of ``model`` to the motion pathway's weights at ``gain``."""
+    weight = unit_weights(model, layer)
+    with torch.no_grad():
+        synapse_layers(model)[layer].weight.copy_(gain * weight)
+
+
 def initialise_motion(model: nn.Module, gains: tuple[float, float, float, float] = GAINS) -> nn.Module:
     """Set ``model``'s synapse layers to the motion pathway of the module docstring (every
     weight replaced; ``torch``'s random start is not kept); returns ``model``."""
-    conv1, conv2, fc1, fc2 = synapse_layers(model)
-    g1, g2, g3, g4 = gains
-    with torch.no_grad():
-        conv1.weight.copy_(g1 * motion_kernels(conv1.out_channels, conv1.in_channels // conv1.groups,
-                                               conv1.kernel_size))
-        conv2.weight.copy_(g2 * opponent_kernels(conv2.out_channels, conv2.in_channels // conv2.groups,
-                                                 conv2.kernel_size))
-        fc1.weight.copy_(g3 * channel_sums(fc1.out_features, fc1.in_features, conv2.out_channels))
-        fc2.weight.copy_(g4 * direction_readout(fc2.out_features, fc2.in_features, conv2.out_channels))
+    for layer, gain in enumerate(gains):
+        set_layer_gain(model, layer, gain)
     return model

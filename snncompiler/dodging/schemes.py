@@ -20,6 +20,7 @@ writes for the spiking schemes) or a plain ``state_dict`` (the float schemes).
 from __future__ import annotations
 
 import importlib.util
+import sys
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -32,8 +33,9 @@ from snncompiler.sim.compare import decide
 from snncompiler.dodging.ann_train import ann_scores, train_ann
 from snncompiler.dodging.baselines import build_ef_ann, build_est_ann
 from snncompiler.dodging.dataset import SampleSet
+from snncompiler.dodging.motion_fit import GainFit, fit_gains
 from snncompiler.dodging.motion_init import check_init, initialise_motion
-from snncompiler.dodging.train import TrainConfig, TrainResult, output_counts, train
+from snncompiler.dodging.train import TrainConfig, TrainResult, output_counts, prepare_run, train
 from snncompiler.errors import ConfigError
 from snncompiler.frontends.model_files import load_state_dict
 from snncompiler.shipped import shipped_dir
@@ -88,12 +90,36 @@ def train_scheme(scheme: str, samples: SampleSet, config: TrainConfig,
     model = build_model(scheme, config.seed)
     if is_spiking(scheme):
         config = replace(config, input=SPIKE_INPUT[scheme])
+        fit = None
         if check_init(config.init) == "motion":
             initialise_motion(model)
-        return model, train(model, samples, config, checkpoint_dir, verbose, save_state)
-    if config.kep_fraction:
-        raise ConfigError(f"--kep-fraction applies to the spiking schemes, not to {scheme}")
+            if config.fit_gains:
+                fit = fit_motion_start(model, samples, config, verbose)
+        elif config.fit_gains:
+            raise ConfigError("--fit-gains fits the motion start's gains: give --init motion")
+        result = train(model, samples, config, checkpoint_dir, verbose, save_state)
+        if fit is not None:
+            result.start = {"gains": list(fit.gains), "fit_success": fit.success,
+                            "fit_samples": fit.n_samples, "grid_points": len(fit.table)}
+        return model, result
+    if config.kep_fraction or config.fit_gains:
+        option = "--kep-fraction" if config.kep_fraction else "--fit-gains"
+        raise ConfigError(f"{option} applies to the spiking schemes, not to {scheme}")
     return model, train_ann(model, samples, config, checkpoint_dir, verbose, save_state)
+
+
+def fit_motion_start(model: nn.Module, samples: SampleSet, config: TrainConfig, verbose: bool) -> GainFit:
+    """Set the motion start's gains to those fitted (:mod:`snncompiler.dodging.motion_fit`) on
+    the first ``config.fit_gains`` samples of the run's training split (never its validation)."""
+    train_idx, _ = prepare_run(samples, config)
+    if config.fit_gains > train_idx.size:
+        raise ConfigError(f"--fit-gains {config.fit_gains}: the training split has only "
+                          f"{train_idx.size} samples", [f"give --fit-gains {train_idx.size} or fewer"])
+    log = (lambda line: print(line, file=sys.stderr)) if verbose else None
+    fit = fit_gains(model, samples, train_idx[:config.fit_gains], config.window_ms, progress=log)
+    if log:
+        log(f"[fit-gains] gains {fit.gains}: {100 * fit.success:.1f}% of {fit.n_samples} training samples")
+    return fit
 
 
 def load_model(scheme: str, weights: str | Path) -> nn.Module:

@@ -62,6 +62,7 @@ class TrainConfig:
     kep_fraction: float = 0.0  # probability that a sample trains on its key events (KEP)
     input: str = "events"  # spike encoding of a window (dodging.inputs.SPIKE_ENCODINGS)
     init: str = "random"  # start of the spiking schemes (dodging.motion_init.INITS)
+    fit_gains: int = 0  # with init "motion": fit its gains on this many training samples
 
 
 @dataclass
@@ -73,9 +74,10 @@ class TrainResult:
     best_epoch: int = 0
     best_state: dict | None = None
     seconds: float = 0.0
+    start: dict | None = None  # how the start was set, where it was fitted (motion gains)
 
     def as_dict(self) -> dict:
-        return {"config": asdict(self.config), "history": self.history,
+        return {"config": asdict(self.config), "history": self.history, "start": self.start,
                 "best_epoch": self.best_epoch, "seconds": round(self.seconds, 1)}
 
 

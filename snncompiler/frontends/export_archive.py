@@ -159,7 +159,8 @@ def _cuba_lif(unit: _Unit, archive: _Archive) -> ir.CubaLIF:
     """Recover CubaLIF's parameters from its unrolled loop (per step, in order):
 
     ``mul(C, d_c)``, ``mul(V, d_v)``, ``add(., bias)``, ``gt(where(refractory, 0, V), theta)``,
-    ``where(spike, refractory_steps, counter)``.
+    ``where(spike, refractory_steps, counter)``; a neuron with ``refractory_steps = 1`` holds
+    no step and records neither ``where``: ``gt(V, theta)`` is then its only comparison.
     """
     ops = unit.ops()
     if any(n["target"] in (_A + "trunc.default", _A + "round.default") for n in ops):
@@ -167,9 +168,10 @@ def _cuba_lif(unit: _Unit, archive: _Archive) -> ir.CubaLIF:
     decays = [_scalar(_args(n)["other"]) for n in ops if n["target"] == _A + "mul.Tensor"
               and _scalar(_args(n)["other"]) is not None]
     produced_by_where = {o for n in ops if n["target"] == _A + "where.self" for o in _outputs(n)}
-    thresholds = {_scalar(_args(n)["other"]) for n in ops if n["target"] == _A + "gt.Scalar"
-                  and _tensor_names(_args(n)["self"])[0] in produced_by_where}
     refractory = {_scalar(_args(n)["self"]) for n in ops if n["target"] == _A + "where.ScalarSelf"}
+    thresholds = {_scalar(_args(n)["other"]) for n in ops if n["target"] == _A + "gt.Scalar"
+                  and (not refractory or _tensor_names(_args(n)["self"])[0] in produced_by_where)}
+    refractory = refractory or {1}
     steps = len(decays) // 2
     if steps == 0 or decays != decays[:2] * steps or len(thresholds) != 1 or len(refractory) != 1:
         raise _Problem("the neuron's exported graph is not the one snncompiler.nn.CubaLIF records "

@@ -104,16 +104,19 @@ class CubaLIF(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = delay_one_step(x)
-        bias = torch.zeros(()) if self.bias is None else self.bias
+        bias = self.bias
         threshold, tau_n, tau_d = self.threshold, self.tau_n, self.tau_d
         quantum = self.state_quantum
         if quantum is not None:
             # Fixed point: every state in integer units of the quantum, decays truncated.
-            x, bias = _round_ste(x / quantum), _round_ste(bias / quantum)
+            x = _round_ste(x / quantum)
+            bias = None if bias is None else _round_ste(bias / quantum)
             threshold = round(threshold / quantum)
             tau_n, tau_d = tau_n / quantum, tau_d / quantum
         current = torch.zeros_like(x[0])
         voltage = torch.zeros_like(x[0])
+        # With refractory_steps = 1 no step is ever held (the count is back to 0 when read).
+        held = self.refractory_steps > 1
         refractory = torch.zeros_like(x[0], dtype=torch.int64)
         spikes = []
         for x_t in x:
@@ -122,11 +125,13 @@ class CubaLIF(nn.Module):
             if quantum is not None:
                 current, voltage = _trunc_ste(current), _trunc_ste(voltage)
             current = current + x_t
-            voltage = voltage + current + bias
-            voltage = torch.where(refractory > 0, torch.zeros_like(voltage), voltage)
+            voltage = voltage + current if bias is None else voltage + current + bias
+            if held:
+                voltage = torch.where(refractory > 0, torch.zeros_like(voltage), voltage)
             spike = SpikeEscape.apply(voltage, threshold, tau_n, tau_d)
             voltage = voltage * (1 - spike)
-            refractory = torch.where(spike > 0, self.refractory_steps, refractory)
-            refractory = (refractory - 1).clamp(min=0)
+            if held:
+                refractory = torch.where(spike > 0, self.refractory_steps, refractory)
+                refractory = (refractory - 1).clamp(min=0)
             spikes.append(spike)
         return torch.stack(spikes)

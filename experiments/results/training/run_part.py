@@ -8,6 +8,9 @@ then rebuilds every table from them (cache hits) and measures table6's CPU rates
 
 --chip-n: the chip sees a seeded subset of N samples per set (as `snnc experiment --chip-n`);
 a row already in OUT's cache is kept (this run gave EF-SNN's fig6 rows all 800 samples first).
+--only raw|kep with --best W: ours' raw rows (fig6, table4) or its KEP rows (table5) alone,
+the latter at window W without the fig6 rows (the rebuild checks W against them), so that
+ours' two halves run side by side.
 """
 
 import argparse
@@ -23,14 +26,20 @@ parser.add_argument("data", type=Path)
 parser.add_argument("models", type=Path)
 parser.add_argument("out", type=Path)
 parser.add_argument("--chip-n", type=int, default=None)
+parser.add_argument("--only", choices=("raw", "kep"), default=None)
+parser.add_argument("--best", type=int, default=None)
 args = parser.parse_args()
+if args.only == "kep" and args.best is None:
+    parser.error("--only kep needs --best W")
 runner = Runner(data=args.data, models=args.models, out=args.out,
                 chip_n={scheme: args.chip_n for scheme in PARTS[args.part]})
 for scheme in PARTS[args.part]:
-    for window in runner.windows:
-        runner.evaluate(scheme, window, FIG6_SET)
-    best = best_window(runner, scheme)
+    if args.only != "kep":
+        for window in runner.windows:
+            runner.evaluate(scheme, window, FIG6_SET)
+    best = args.best if args.only == "kep" else best_window(runner, scheme)
     for name in TEST_SETS:
-        runner.evaluate(scheme, best, name)
-        if scheme == "ours":
+        if args.only != "kep":
+            runner.evaluate(scheme, best, name)
+        if scheme == "ours" and args.only != "raw":
             runner.evaluate(scheme, best, name, kep=True)
