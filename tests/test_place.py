@@ -74,3 +74,30 @@ def test_too_big_for_wolf_mountain():
     report = partial.report()
     assert report["complete"] is False and len(report["cores"]) == parts.n_cores
     assert info.value.partitioning is parts
+
+
+def test_the_spatial_order_keeps_an_image_region_of_every_layer_on_one_chip():
+    """A conv -> pool chain over several chips: filling chips along the Z-order of where each
+    core's neurons are cuts far fewer routes than filling them layer by layer (which cuts
+    every route between the layers), and the placement is at most as cut as that fill."""
+    from synthetic_nets import PoolSpec
+
+    from snncompiler.passes.place import _inter_chip, _orders, _spatial_order, traffic_graph
+
+    target = load_target("pohoiki-springs")
+    qgraph = build_qgraph((2, 300, 300), [ConvSpec(3, 3, padding=1), PoolSpec(2)])
+    parts = partition(qgraph, target)
+    per_chip = target.chip.cores_per_chip
+    assert parts.n_cores > 2 * per_chip
+    traffic = traffic_graph(parts)
+
+    def fill_cut(order):
+        slot = np.empty(parts.n_cores, np.int64)
+        slot[order] = np.arange(parts.n_cores)
+        return _inter_chip(traffic, slot // per_chip)
+
+    spatial = _spatial_order(parts)
+    assert sorted(spatial) == list(range(parts.n_cores))
+    by_layer = _orders(parts, traffic)[0]
+    assert fill_cut(spatial) < 0.5 * fill_cut(by_layer)
+    assert place(parts, target).inter_chip_routes <= fill_cut(spatial)

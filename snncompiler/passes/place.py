@@ -7,7 +7,8 @@ from one to the other; every spike of a source is sent once per route. Candidate
 assignments: cores laid out in one order, filling chip after chip (layer order: a
 feed-forward chain then cuts only between consecutive layers; the reverse Cuthill-McKee
 order of the traffic graph; a barycentre order, each core pulled towards the cores it
-exchanges routes with), and METIS's k-way partition of the traffic graph into the fewest
+exchanges routes with; a spatial order, along a Z-order curve of where in the image each
+core's neurons are, so that a chip holds one region of every layer), and METIS's k-way partition of the traffic graph into the fewest
 chips that hold the cores (pymetis, seeded; cores over a chip's capacity then move to the
 chip with room they exchange most routes with). The candidate cutting the fewest routes
 wins; then each pair of chips that exchanges routes is improved by Kernighan-Lin bisection
@@ -142,7 +143,30 @@ def _orders(partitioning: Partitioning, traffic: np.ndarray) -> list[np.ndarray]
     graph.add_nodes_from(range(n))
     graph.add_edges_from((int(u), int(v)) for u, v, _ in traffic if u != v)
     rcm = np.fromiter(nx.utils.reverse_cuthill_mckee_ordering(graph), dtype=np.int64, count=n)
-    return [by_layer, rcm, _barycentre_order(n, traffic, by_layer)]
+    return [by_layer, rcm, _barycentre_order(n, traffic, by_layer), _spatial_order(partitioning)]
+
+
+def _spatial_order(partitioning: Partitioning, bits: int = 10) -> np.ndarray:
+    r"""Order by where in the image a core's neurons are: the compartment-weighted centre of
+    its pieces, each in its layer's grid scaled to :math:`[0, 1)^2`, along a Z-order (Morton)
+    curve of :math:`2^{bits}` cells a side. A chip filled in this order holds one region of
+    every layer, so a conv layer's routes to the next layer mostly stay on it."""
+    centre = np.zeros((partitioning.n_cores, 2))
+    for core in partitioning.cores:
+        weight = 0
+        for p in core.pieces:
+            piece = partitioning.pieces[p]
+            tiling = partitioning.layers[piece.layer_index].tiling
+            size = np.array([tiling.row_edges[-1], tiling.col_edges[-1]], np.float64)
+            middle = np.array([sum(piece.rows), sum(piece.cols)], np.float64) / (2 * size)
+            centre[core.index] += piece.n_compartments * middle
+            weight += piece.n_compartments
+        centre[core.index] /= max(weight, 1)
+    cell = np.minimum((centre * 2**bits).astype(np.int64), 2**bits - 1)
+    code = np.zeros(partitioning.n_cores, dtype=np.int64)
+    for bit in range(bits):
+        code |= ((cell[:, 1] >> bit) & 1) << (2 * bit) | ((cell[:, 0] >> bit) & 1) << (2 * bit + 1)
+    return np.argsort(code, kind="stable")
 
 
 def _barycentre_order(n: int, traffic: np.ndarray, start: np.ndarray, rounds: int = 30) -> np.ndarray:
