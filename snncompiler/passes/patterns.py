@@ -209,8 +209,8 @@ def conv_tile_costs(layer: QuantizedLayer, tiling: Tiling, fmt: SynapseFormat, b
     and the entries number :math:`E_c E_r E_q`."""
     blocks = _ConvBlocks.of(layer, tiling)
     (c_of, c_rep), (r_of, r_rep), (q_of, q_rep) = blocks.classes(tiling)
-    kc, kr, kq = (np.indices((c_rep.size, r_rep.size, q_rep.size)).reshape(3, -1))
-    reps = _conv_tiles_layout(layer, tiling, blocks, c_rep[kc], r_rep[kr], q_rep[kq], fmt, base_max)
+    c_cls, r_cls, q_cls = np.indices((c_rep.size, r_rep.size, q_rep.size)).reshape(3, -1)
+    reps = _conv_tiles_layout(layer, tiling, blocks, c_rep[c_cls], r_rep[r_cls], q_rep[q_cls], fmt, base_max)
     cb, rb, qb = (axis.ravel() for axis in np.indices(tiling.grid))
     rep_of_tile = (c_of[cb] * r_rep.size + r_of[rb]) * q_rep.size + q_of[qb]
     c_in, h_in, w_in = layer.in_shape

@@ -8,12 +8,12 @@ assignments: cores laid out in one order, filling chip after chip (layer order: 
 feed-forward chain then cuts only between consecutive layers; the reverse Cuthill-McKee
 order of the traffic graph; a barycentre order, each core pulled towards the cores it
 exchanges routes with; a spatial order, along a Z-order curve of where in the image each
-core's neurons are, so that a chip holds one region of every layer), and METIS's k-way partition of the traffic graph into the fewest
-chips that hold the cores (pymetis, seeded; cores over a chip's capacity then move to the
-chip with room they exchange most routes with). The candidate cutting the fewest routes
-wins; then each pair of chips that exchanges routes is improved by Kernighan-Lin bisection
-(networkx), which swaps cores while keeping both chips' core counts. Within a chip, cores
-follow the best fill order's sequence.
+core's neurons are, so that a chip holds one region of every layer), and METIS's k-way
+partition of the traffic graph into the fewest chips that hold the cores (pymetis, seeded;
+cores over a chip's capacity then move to the chip with room they exchange most routes
+with). The candidate cutting the fewest routes wins; then each pair of chips that exchanges
+routes is improved by Kernighan-Lin bisection (networkx), which swaps cores while keeping
+both chips' core counts. Within a chip, cores follow the best fill order's sequence.
 
 A network that needs more cores than the target has raises
 :class:`~snncompiler.errors.PlacementError` naming the binding resource, how far over it

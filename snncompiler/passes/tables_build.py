@@ -105,7 +105,8 @@ def _csr(n_sources: int, source: np.ndarray, chip, core, axon) -> Routes:
 
 
 def _compartments(qgraph: QuantizedGraph, placement: Placement, members: tuple[int, ...],
-                  by_compartment: list[tuple[np.ndarray, np.ndarray]]) -> CompartmentTable:
+                  by_compartment: list[tuple[np.ndarray, np.ndarray]],
+                  biases: list[np.ndarray]) -> CompartmentTable:
     parts = placement.partitioning
     cols = {k: [] for k in ("layer", "neuron", "bias_mant", "bias_exp", "key")}
     for p in members:
@@ -116,7 +117,7 @@ def _compartments(qgraph: QuantizedGraph, placement: Placement, members: tuple[i
         c = layer.compartment
         cols["layer"].append(np.full(neurons.size, piece.layer_index))
         cols["neuron"].append(neurons)
-        cols["bias_mant"].append(c.bias_mant[neurons] if c.bias_mant.size else np.zeros(neurons.size, np.int64))
+        cols["bias_mant"].append(biases[piece.layer_index][neurons])
         cols["bias_exp"].append(np.full(neurons.size, c.bias_exp))
         cols["key"].append((c.decay_u, c.decay_v, c.refract_delay, c.vth_mant))
     keys = cols.pop("key")
@@ -125,7 +126,7 @@ def _compartments(qgraph: QuantizedGraph, placement: Placement, members: tuple[i
     profile = np.repeat(piece_profile.ravel(), [n.size for n in cols["neuron"]])
     thresholds, threshold = np.unique(profiles[:, 3], return_inverse=True)
     return CompartmentTable(
-        layer=arrays["layer"], neuron=arrays["neuron"], profile=profile.ravel().astype(np.int64),
+        layer=arrays["layer"], neuron=arrays["neuron"], profile=profile.astype(np.int64),
         bias_mant=arrays["bias_mant"], bias_exp=arrays["bias_exp"],
         profile_decay_u=profiles[:, 0].copy(), profile_decay_v=profiles[:, 1].copy(),
         profile_refract_delay=profiles[:, 2].copy(), profile_threshold=threshold.astype(np.int64),
@@ -168,8 +169,9 @@ def build_tables(qgraph: QuantizedGraph, placement: Placement, target: Target) -
         addresses.append(NeuronAddresses(layer.name, placement.chip[vcore], placement.core[vcore], compartment))
     cores, lists = [], {}
     by_compartment = [lp.tiling.neurons_by_compartment() for lp in parts.layers]
+    biases = [layer.compartment.bias_for(layer.n_neurons) for layer in qgraph.layers]
     for c in parts.cores:
-        comps = _compartments(qgraph, placement, c.pieces, by_compartment)
+        comps = _compartments(qgraph, placement, c.pieces, by_compartment, biases)
         synapses, axons = _synapses_and_axons(qgraph, placement, c.pieces, slots, fmt, lists)
         cores.append((int(placement.chip[c.index]), int(placement.core[c.index]), comps, synapses, axons))
     tables = _with_output_axons(qgraph, placement, slots, addresses, cores)
