@@ -20,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+from snncompiler.allocator import reuse_large_allocations
 from snncompiler.passes.partition import partition
 from snncompiler.passes.place import place
 from snncompiler.passes.tables_build import build_tables
@@ -55,7 +56,9 @@ def dodgenet() -> tuple[QuantizedGraph, str]:
 
 
 def compile_timed(qgraph: QuantizedGraph, target: Target):
-    """``(partitioning, placement, seconds per stage)``: partition, place, tables, timed."""
+    """``(partitioning, placement, seconds per stage)``: partition, place, tables, timed, with
+    the allocator set as ``snnc compile`` sets it (``snncompiler/allocator.py``)."""
+    reuse_large_allocations()
     start = time.perf_counter()
     parts = partition(qgraph, target)
     t_part = time.perf_counter()

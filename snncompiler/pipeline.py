@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from snncompiler.allocator import reuse_large_allocations
 from snncompiler.artifact import check_destination, failure_report_dir, write_build, write_failure_report
 from snncompiler.artifact.placement_doc import placement_doc
 from snncompiler.errors import ConfigError, PlacementError
@@ -101,6 +102,7 @@ def compile_recipe(recipe: Recipe, *, until: str = STAGES[-1],
                                                        "or stop earlier with --until"])
     if until == "emit":
         check_destination(recipe.output_path)  # refuse an unwritable output before the work
+    reuse_large_allocations()  # speed only (snncompiler/allocator.py)
     seconds: dict[str, float] = {}
     target = load_target(recipe.target)
     if loaded is None:

@@ -64,10 +64,35 @@ def test_packing_equals_the_scan_of_every_core(seed):
     usage = (share * rng.uniform(0.3, 1.0, (n, len(ADDITIVE))) * limit).astype(np.int64)
     usage[rng.random(n) < 0.2, 2] = 0  # some pieces send nothing
     profile, threshold = rng.integers(0, 5, n), rng.integers(0, 3, n)
-    pairs = rng.integers(0, n, (3 * n, 2))
+    _check_against_the_scan(usage, profile, threshold, _random_traffic(rng, n, 3))
+
+
+def _random_traffic(rng: np.random.Generator, n: int, per_piece: int) -> np.ndarray:
+    """About ``per_piece * n`` random rows ``(piece_a, piece_b, routes)`` between pieces."""
+    pairs = rng.integers(0, n, (per_piece * n, 2))
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-    traffic = np.column_stack([pairs, rng.integers(1, 50, len(pairs))])
+    return np.column_stack([pairs, rng.integers(1, 50, len(pairs))])
+
+
+def _check_against_the_scan(usage, profile, threshold, traffic) -> None:
+    """Packing with and without ``traffic`` equals the scan of every core and packs each piece once."""
     for given in (None, traffic):
         packed = pack_pieces(usage, profile, threshold, LIMITS, given)
         assert packed == _scan_every_core(usage, profile, threshold, LIMITS, given)
-        assert sorted(p for core in packed for p in core) == list(range(n))
+        assert sorted(p for core in packed for p in core) == list(range(usage.shape[0]))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_packing_of_equal_tiles_equals_the_scan_of_every_core(seed):
+    """Runs of equal pieces (a layer's tiles), where the packer re-checks only the core that
+    took the last piece: big tiles that leave room for halves, and halves that fill it."""
+    rng = np.random.default_rng(100 + seed)
+    limit = np.array([LIMITS[r] for r in ADDITIVE])
+    kinds = (rng.uniform(0.05, 0.6, (4, 1)) * rng.uniform(0.5, 1.0, (4, len(ADDITIVE))) * limit).astype(np.int64)
+    kinds = np.concatenate([kinds, kinds // 2])
+    kind = np.repeat(np.arange(len(kinds)), rng.integers(5, 60, len(kinds)))
+    n = kind.size
+    usage = kinds[kind]
+    profile = rng.integers(0, 5, len(kinds))[kind]
+    threshold = np.where(rng.random(n) < 0.1, rng.integers(0, 3, n), rng.integers(0, 3, len(kinds))[kind])
+    _check_against_the_scan(usage, profile, threshold, _random_traffic(rng, n, 2))

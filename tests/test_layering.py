@@ -3,7 +3,8 @@ where they belong, modules stay small, and the light commands start without eith
 
 The stack (a module may import its own layer and the layers below it, never one above):
 
-    errors, parallel, shipped, safe_files generic; where the shipped targets and models are; file safety
+    errors, parallel, allocator,          generic; the allocator's settings; where the shipped
+    shipped, safe_files                   targets and models are; file safety
     ir                                    the data between stages
     schema, target, quant, costs          the hardware model
     nn, events                            torch modules for training; event-camera input
@@ -32,7 +33,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "snncompiler"
 
 LAYERS = (
-    ("errors", "parallel", "shipped", "safe_files"),
+    ("errors", "parallel", "allocator", "shipped", "safe_files"),
     ("ir",),
     ("schema", "target", "quant", "costs"),
     ("nn", "events"),

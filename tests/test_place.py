@@ -4,13 +4,14 @@ partial placement when the network does not fit the board."""
 
 from __future__ import annotations
 
+import networkx as nx
 import numpy as np
 import pytest
 from compile_helpers import random_qgraph, tiny_target
 
 from snncompiler.errors import ResourceLimitError
 from snncompiler.passes.partition import partition
-from snncompiler.passes.place import metis_chips, place
+from snncompiler.passes.place import _merged_edges, metis_chips, place
 from snncompiler.passes.tables_build import build_tables
 from synthetic_nets import ConvSpec, build_qgraph
 from snncompiler.target import load_target
@@ -101,3 +102,18 @@ def test_the_spatial_order_keeps_an_image_region_of_every_layer_on_one_chip():
     by_layer = _orders(parts, traffic)[0]
     assert fill_cut(spatial) < 0.5 * fill_cut(by_layer)
     assert place(parts, target).inter_chip_routes <= fill_cut(spatial)
+
+
+def test_merged_edges_build_the_graph_that_adding_rows_one_by_one_builds():
+    """Same edges, weights and adjacency order, so Kernighan-Lin sees the same graph."""
+    rng = np.random.default_rng(3)
+    rows = np.column_stack([rng.integers(0, 12, (200, 2)), rng.integers(1, 9, 200)])
+    rows = rows[rows[:, 0] != rows[:, 1]]
+    one_by_one = nx.Graph()
+    for u, v, w in rows.tolist():
+        prev = one_by_one.get_edge_data(u, v, {"weight": 0})["weight"]
+        one_by_one.add_edge(u, v, weight=prev + w)
+    merged = nx.Graph()
+    merged.add_weighted_edges_from(_merged_edges(rows))
+    assert list(merged.edges(data="weight")) == list(one_by_one.edges(data="weight"))
+    assert {u: list(merged[u]) for u in merged} == {u: list(one_by_one[u]) for u in one_by_one}

@@ -40,14 +40,25 @@ def pack_pieces(usage: np.ndarray, profile: np.ndarray, threshold: np.ndarray,
     # A core with less room on some resource than every piece needs there can take no piece:
     # it is dropped from the search, which then scans only the cores still open (ascending).
     least = usage.min(axis=0) if n else np.zeros(len(ADDITIVE), dtype=np.int64)
+
+    def _fits(candidates: np.ndarray, piece: int) -> np.ndarray:
+        """Which ``candidates`` have room for ``piece`` on every resource and profile table."""
+        return (np.all(used[candidates] <= limit - usage[piece], axis=1)
+                & (has_profile[candidates, profile[piece]]
+                   | (n_profiles[candidates] < limits["compartment_profiles"]))
+                & (has_threshold[candidates, threshold[piece]]
+                   | (n_thresholds[candidates] < limits["threshold_profiles"])))
+
     open_cores = np.zeros(0, dtype=np.int64)
     cores: list[list[int]] = []
+    # Consecutive pieces alike in usage and profiles (a layer's equal tiles) fit the same
+    # cores, except the one that just took a piece: that one is re-checked, not all.
+    alike, fitting = None, open_cores
     for piece in order:
-        fitting = open_cores[np.all(used[open_cores] <= limit - usage[piece], axis=1)]
-        fitting = fitting[(has_profile[fitting, profile[piece]]
-                           | (n_profiles[fitting] < limits["compartment_profiles"]))
-                          & (has_threshold[fitting, threshold[piece]]
-                             | (n_thresholds[fitting] < limits["threshold_profiles"]))]
+        key = (usage[piece].tobytes(), profile[piece], threshold[piece])
+        if key != alike:
+            alike = key
+            fitting = open_cores[_fits(open_cores, piece)]
         core = _pick_core(fitting, piece, neighbours, core_of, len(cores))
         if core == len(cores):
             cores.append([])
@@ -61,6 +72,11 @@ def pack_pieces(usage: np.ndarray, profile: np.ndarray, threshold: np.ndarray,
         has_threshold[core, threshold[piece]] = True
         if np.any(limit - used[core] < least):
             open_cores = open_cores[open_cores != core]
+            fitting = fitting[fitting != core]
+        elif not _fits(np.array([core]), piece)[0]:
+            fitting = fitting[fitting != core]
+        elif fitting.size == 0 or fitting[-1] < core:
+            fitting = np.append(fitting, core)
     return cores
 
 

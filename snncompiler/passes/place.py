@@ -92,16 +92,30 @@ def _refine_pair(traffic: np.ndarray, incident: tuple[np.ndarray, np.ndarray], c
     ends = chip[rows[:, :2]]
     inside = np.all((ends == a) | (ends == b), axis=1)
     graph = nx.Graph()
-    graph.add_nodes_from(int(n) for n in nodes)
-    for u, v, w in rows[inside]:
-        prev = graph.get_edge_data(int(u), int(v), {"weight": 0})["weight"]
-        graph.add_edge(int(u), int(v), weight=prev + int(w))
-    start = ({int(n) for n in nodes if chip[n] == a}, {int(n) for n in nodes if chip[n] == b})
+    graph.add_nodes_from(nodes.tolist())
+    graph.add_weighted_edges_from(_merged_edges(rows[inside]))
+    on_a = chip[nodes] == a
+    start = (set(nodes[on_a].tolist()), set(nodes[~on_a].tolist()))
     side_a, side_b = nx.algorithms.community.kernighan_lin_bisection(
         graph, partition=start, weight="weight", seed=seed)
     new = chip.copy()
     new[list(side_a)], new[list(side_b)] = a, b
     return new if _inter_chip(rows, new) < _inter_chip(rows, chip) else chip
+
+
+def _merged_edges(rows: np.ndarray) -> list[tuple[int, int, int]]:
+    """The rows ``(u, v, routes)`` as undirected edges: the routes of both directions of a
+    pair summed, each pair once, oriented and ordered as it first appears (so a graph built
+    from them is the one built by adding the rows one by one)."""
+    if rows.size == 0:
+        return []
+    pairs, inverse = unique_pairs(np.minimum(rows[:, 0], rows[:, 1]), np.maximum(rows[:, 0], rows[:, 1]))
+    first = np.full(pairs.shape[0], rows.shape[0], dtype=np.int64)
+    np.minimum.at(first, inverse, np.arange(rows.shape[0]))
+    weight = np.bincount(inverse, rows[:, 2], pairs.shape[0]).astype(np.int64)
+    order = np.argsort(first, kind="stable")
+    return list(zip(rows[first[order], 0].tolist(), rows[first[order], 1].tolist(),
+                    weight[order].tolist()))
 
 
 def _fitting_targets(n_cores: int, target: Target) -> list[str]:
