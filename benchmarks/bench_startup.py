@@ -5,6 +5,10 @@ inspect BUILD`` (each a fresh ``python -m snncompiler.cli`` process) and their r
 ``python -c pass`` run the same way in the same session. Goals on this machine (issue 13): ``--help`` and
 ``targets`` within 0.5 s, ``inspect`` within 1 s.
 
+Then the whole ``snnc compile models/dodgenet.py --target kapoho-bay -o DIR`` process (goal
+2.5 s, issue 15) beside ``python -c "import torch"``, which a ``.py`` model cannot avoid: the
+difference is what snnc adds to torch's start (its other imports and the compile itself).
+
 BUILD is a build directory (default: compiled here from models/dodgenet.yaml into a
 temporary folder; that compile is not timed).
 
@@ -23,7 +27,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-GOALS_S = {"--help": 0.5, "targets": 0.5, "inspect": 1.0}
+GOALS_S = {"--help": 0.5, "targets": 0.5, "inspect": 1.0, "compile": 2.5}
 
 
 def run_seconds(args: list[str], repeat: int) -> tuple[float, float]:
@@ -45,7 +49,7 @@ def compile_dodgenet(folder: Path) -> Path:
     build = folder / "build"
     subprocess.run([sys.executable, "-m", "snncompiler.cli", "compile", "--config",
                     str(ROOT / "models" / "dodgenet.yaml"), "-o", str(build)],
-                   check=True, stdout=subprocess.DEVNULL)
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return build
 
 
@@ -65,6 +69,16 @@ def main() -> None:
             wall, cpu = run_seconds(snnc + extra, args.repeat)
             print(f"{'snnc ' + name:<18}{wall:>8.3f}{wall / wall0:>7.2f}{cpu:>8.3f}"
                   f"{cpu / max(cpu0, 1e-3):>7.2f}{GOALS_S[name]:>8.1f}")
+        torch_wall, torch_cpu = run_seconds([sys.executable, "-c", "import torch"], args.repeat)
+        compile_args = ["compile", str(ROOT / "models" / "dodgenet.py"), "--target", "kapoho-bay",
+                        "-o", str(Path(tmp) / "compiled")]
+        wall, cpu = run_seconds(snnc + compile_args, args.repeat)
+        print(f"{'import torch':<18}{torch_wall:>8.3f}{torch_wall / wall0:>7.2f}{torch_cpu:>8.3f}"
+              f"{torch_cpu / max(cpu0, 1e-3):>7.2f}")
+        print(f"{'snnc compile':<18}{wall:>8.3f}{wall / wall0:>7.2f}{cpu:>8.3f}"
+              f"{cpu / max(cpu0, 1e-3):>7.2f}{GOALS_S['compile']:>8.1f}")
+        print(f"snnc compile adds {wall - torch_wall:.3f} s wall ({cpu - torch_cpu:.3f} s CPU) "
+              f"to importing torch ({wall / torch_wall:.2f}x)")
 
 
 if __name__ == "__main__":

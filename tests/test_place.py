@@ -11,7 +11,8 @@ from compile_helpers import random_qgraph, tiny_target
 
 from snncompiler.errors import ResourceLimitError
 from snncompiler.passes.partition import partition
-from snncompiler.passes.place import _merged_edges, metis_chips, place
+from snncompiler.passes.place import (_incident_edges, _inter_chip, _merged_edges, _refine_pair,
+                                      metis_chips, place)
 from snncompiler.passes.tables_build import build_tables
 from synthetic_nets import ConvSpec, build_qgraph
 from snncompiler.target import load_target
@@ -117,3 +118,17 @@ def test_merged_edges_build_the_graph_that_adding_rows_one_by_one_builds():
     merged.add_weighted_edges_from(_merged_edges(rows))
     assert list(merged.edges(data="weight")) == list(one_by_one.edges(data="weight"))
     assert {u: list(merged[u]) for u in merged} == {u: list(one_by_one[u]) for u in one_by_one}
+
+
+def test_refine_pair_swaps_a_misplaced_pair_and_skips_a_placement_no_swap_can_improve():
+    # Two cliques of four cores, {0..3} and {4..7}, heavy inside, one light link between.
+    rows = [(u, v, 10) for group in (range(4), range(4, 8)) for u in group for v in group if u < v]
+    traffic = np.array(rows + [(3, 4, 1)], dtype=np.int64)
+    incident = _incident_edges(traffic, 8)
+    good = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    assert _refine_pair(traffic, incident, good, 0, 1, 0) is good  # max D_a + max D_b <= 0
+    swapped = good.copy()
+    swapped[[0, 4]] = 1, 0
+    refined = _refine_pair(traffic, incident, swapped, 0, 1, 0)
+    assert _inter_chip(traffic, refined) == 1 < _inter_chip(traffic, swapped)
+    assert np.bincount(refined).tolist() == [4, 4]

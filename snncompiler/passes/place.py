@@ -81,8 +81,16 @@ def _incident_edges(traffic: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray
 
 def _refine_pair(traffic: np.ndarray, incident: tuple[np.ndarray, np.ndarray], chip: np.ndarray,
                  a: int, b: int, seed: int) -> np.ndarray:
-    """Kernighan-Lin between chips ``a`` and ``b`` (sizes kept); returns the new chip array,
-    kept when it cuts fewer routes (only routes touching the two chips can change)."""
+    r"""Kernighan-Lin between chips ``a`` and ``b`` (sizes kept); returns the new chip array,
+    kept when it cuts fewer routes (only routes touching the two chips can change).
+
+    Skipped when no single swap can gain: with :math:`D_v` = routes from core ``v`` to the
+    other chip minus routes to its own, swapping ``u`` on ``a`` with ``v`` on ``b`` gains
+    :math:`D_u + D_v - 2 w_{uv} \le D_u + D_v`, so :math:`\max_a D + \max_b D \le 0` rules out
+    every first swap. Kernighan-Lin can still gain through a losing first swap, rarely: at
+    :math:`10^7` neurons this skips 1590 of 2594 pairs, of which 13 would have gained (0.8% of
+    the refinement's gain); at :math:`10^6`, 22 of 26, none of which gains.
+    """
     nodes = np.flatnonzero((chip == a) | (chip == b))
     if nodes.size < 2 or nodes.size > _KL_MAX_NODES:
         return chip
@@ -91,10 +99,16 @@ def _refine_pair(traffic: np.ndarray, incident: tuple[np.ndarray, np.ndarray], c
     rows = traffic[touching]
     ends = chip[rows[:, :2]]
     inside = np.all((ends == a) | (ends == b), axis=1)
+    on_a = chip[nodes] == a
+    if not (on_a.any() and (~on_a).any()):
+        return chip
+    signed = np.where(ends[inside, 0] != ends[inside, 1], rows[inside, 2], -rows[inside, 2])
+    gain = np.bincount(np.searchsorted(nodes, rows[inside, :2].ravel()), np.repeat(signed, 2), nodes.size)
+    if gain[on_a].max() + gain[~on_a].max() <= 0:
+        return chip
     graph = nx.Graph()
     graph.add_nodes_from(nodes.tolist())
     graph.add_weighted_edges_from(_merged_edges(rows[inside]))
-    on_a = chip[nodes] == a
     start = (set(nodes[on_a].tolist()), set(nodes[~on_a].tolist()))
     side_a, side_b = nx.algorithms.community.kernighan_lin_bisection(
         graph, partition=start, weight="weight", seed=seed)
