@@ -1,6 +1,6 @@
 """Compile time and peak memory of synthetic conv networks of 1e5, 1e6 (and 1e7) neurons.
 
-    .venv/bin/python benchmarks/bench_scale.py [--with-1e7] [--memory-gb 14]
+    .venv/bin/python benchmarks/bench_scale.py [--with-1e7] [--memory-gb 14] [--repeat 3] [--repeat-1e7 1]
 
 The network family (input ``(2, s, s)``): Conv 3x3 2->3 pad 1, AvgPool 2, Conv 3x3 3->2
 pad 1, AvgPool 4, about ``4.28 s^2`` neurons; ``s`` = 152, 480, 1528 give 0.10,
@@ -8,6 +8,8 @@ pad 1, AvgPool 4, about ``4.28 s^2`` neurons; ``s`` = 152, 480, 1528 give 0.10,
 an address-space limit of ``--memory-gb`` guards the shared machine): partition, place and
 tables for pohoiki-springs. Prints seconds, peak RSS and, as the baseline in the same run,
 the cost exponent between consecutive sizes, ``log(t2 / t1) / log(n2 / n1)`` (1 = linear).
+The smaller sizes run ``--repeat`` times (default 3) and report the median, since a few
+seconds on a shared VM vary by half from run to run, and the exponent rests on them.
 """
 
 from __future__ import annotations
@@ -54,10 +56,26 @@ def run_child(side: int, memory_gb: float) -> dict | None:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def median_run(side: int, memory_gb: float, repeat: int) -> dict | None:
+    """The run of median total time of ``repeat`` fresh processes, with every run's total
+    (``all_seconds``); None when one fails."""
+    runs = []
+    for _ in range(repeat):
+        r = run_child(side, memory_gb)
+        if r is None:
+            return None
+        runs.append(r)
+    runs.sort(key=lambda r: r["seconds"])
+    return runs[(len(runs) - 1) // 2] | {"all_seconds": [r["seconds"] for r in runs]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--with-1e7", action="store_true", help="also the 1e7-neuron network")
     parser.add_argument("--memory-gb", type=float, default=14.0, help="address-space limit per size")
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="runs of the 1e5 and 1e6 networks; the median is reported (default 3)")
+    parser.add_argument("--repeat-1e7", type=int, default=1, help="runs of the 1e7 network (default 1)")
     parser.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
@@ -66,11 +84,13 @@ def main() -> None:
     sizes = [k for k in SIDES if k != "1e7" or args.with_1e7]
     results = []
     for key in sizes:
-        r = run_child(SIDES[key], args.memory_gb)
+        r = median_run(SIDES[key], args.memory_gb, args.repeat_1e7 if key == "1e7" else args.repeat)
         if r is None:
             break
+        spread = "" if len(r["all_seconds"]) == 1 else \
+            f" (median of {', '.join(f'{t:.1f}' for t in r['all_seconds'])})"
         print(f"{r['neurons']:>12,} neurons: {r['cores']:6d} cores on {r['chips']:3d} chips, "
-              f"{r['seconds']:7.1f} s (partition {r['partition_s']:.1f}, place {r['place_s']:.1f}, "
+              f"{r['seconds']:7.1f} s{spread} (partition {r['partition_s']:.1f}, place {r['place_s']:.1f}, "
               f"tables {r['tables_s']:.1f}), peak RSS {r['peak_gb']:.2f} GB, "
               f"inter-chip routes {r['inter_chip']:.1%}")
         if results:
