@@ -99,16 +99,17 @@ def _refine_pair(traffic: np.ndarray, incident: tuple[np.ndarray, np.ndarray], c
     rows = traffic[touching]
     ends = chip[rows[:, :2]]
     inside = np.all((ends == a) | (ends == b), axis=1)
+    within, within_ends = rows[inside], ends[inside]
     on_a = chip[nodes] == a
     if not (on_a.any() and (~on_a).any()):
         return chip
-    signed = np.where(ends[inside, 0] != ends[inside, 1], rows[inside, 2], -rows[inside, 2])
-    gain = np.bincount(np.searchsorted(nodes, rows[inside, :2].ravel()), np.repeat(signed, 2), nodes.size)
+    signed = np.where(within_ends[:, 0] != within_ends[:, 1], within[:, 2], -within[:, 2])
+    gain = np.bincount(np.searchsorted(nodes, within[:, :2].ravel()), np.repeat(signed, 2), nodes.size)
     if gain[on_a].max() + gain[~on_a].max() <= 0:
         return chip
     graph = nx.Graph()
     graph.add_nodes_from(nodes.tolist())
-    graph.add_weighted_edges_from(_merged_edges(rows[inside]))
+    graph.add_weighted_edges_from(_merged_edges(within))
     start = (set(nodes[on_a].tolist()), set(nodes[~on_a].tolist()))
     side_a, side_b = nx.algorithms.community.kernighan_lin_bisection(
         graph, partition=start, weight="weight", seed=seed)
