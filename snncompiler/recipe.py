@@ -46,7 +46,7 @@ from pydantic import Field, ValidationInfo, field_validator
 
 from snncompiler.frontends.architecture import Architecture, TimeSpec
 from snncompiler.errors import ConfigError
-from snncompiler.frontends.nir_import import NirOptions
+from snncompiler.frontends.nir_options import NirOptions
 from snncompiler.passes.partition import PartitionOptions
 from snncompiler.passes.quantize import QuantizeOptions
 from snncompiler.schema import StrictOptions, read_yaml_mapping, validate_model

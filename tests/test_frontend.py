@@ -329,3 +329,30 @@ def test_index_keyed_weights_load_into_named_layers_with_a_note(tmp_path, capsys
     torch.save({"2.weight": by_position["2.weight"]}, tmp_path / "partial.pt")
     with pytest.raises(ModelFormatError, match="do not match the model definition"):
         load_model(ROOT / "models" / "dodgenet.py", weights=tmp_path / "partial.pt")
+
+
+def test_graph_order_is_networkx_lexicographic_order_by_insertion():
+    """``Graph.order`` (stdlib graphlib, so a compile need not import networkx) equals
+    networkx's lexicographical topological sort keyed by insertion order, on random DAGs."""
+    import networkx as nx
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n = int(rng.integers(1, 12))
+        names = [f"n{i}" for i in rng.permutation(n)]
+        edges = [(names[a], names[b]) for a in range(n) for b in range(a + 1, n) if rng.random() < 0.3]
+        shuffled = [names[i] for i in rng.permutation(n)]
+        graph = ir.Graph({name: ir.Flatten() for name in shuffled}, edges)
+        reference = nx.DiGraph()
+        reference.add_nodes_from(shuffled)
+        reference.add_edges_from(edges)
+        assert graph.order() == list(nx.lexicographical_topological_sort(reference, key=shuffled.index))
+
+
+def test_a_cycle_is_named():
+    graph = ir.Graph({"in": ir.Input((4,)), "a": ir.Flatten(), "b": ir.Flatten()},
+                     [("in", "a"), ("a", "b"), ("b", "a")])
+    with pytest.raises(GraphError, match="cycle") as caught:
+        graph.validate()
+    (cycle,) = caught.value.problems
+    assert set(cycle.split(" -> ")) == {"a", "b"}

@@ -143,8 +143,7 @@ try:
     status = main(sys.argv[1:])
 except SystemExit as exc:
     status = exc.code
-heavy = sorted({m.split('.')[0] for m in sys.modules} & {'torch', 'matplotlib'})
-print(json.dumps({"status": status, "heavy": heavy}))
+print(json.dumps({"status": status, "loaded": sorted({m.split('.')[0] for m in sys.modules})}))
 """
 
 
@@ -188,4 +187,17 @@ def test_light_commands_import_neither_torch_nor_matplotlib(command, light_input
     args = [word.format(build=build, folder=folder) for word in command]
     result = _probe(args, folder)
     assert result["status"] == 0, f"snnc {' '.join(args)} failed"
-    assert result["heavy"] == [], f"snnc {' '.join(args)} imported {result['heavy']}"
+    heavy = sorted(set(result["loaded"]) & {"torch", "matplotlib"})
+    assert heavy == [], f"snnc {' '.join(args)} imported {heavy}"
+
+
+@pytest.mark.slow
+def test_a_one_chip_compile_imports_only_what_it_uses(light_inputs, tmp_path):
+    """``snnc compile`` of a model file onto one chip needs neither NIR's reader (nir, h5py)
+    nor networkx (only placements over several chips use it): issue 15's start-up goal."""
+    folder, _ = light_inputs
+    result = _probe(["compile", str(folder / "small.py"), "--target", "kapoho-bay", "-o",
+                     str(tmp_path / "build"), "--steps", "20"], folder)
+    assert result["status"] == 0
+    unused = sorted(set(result["loaded"]) & {"nir", "h5py", "networkx"})
+    assert unused == [], f"a one-chip compile imported {unused}"

@@ -100,7 +100,7 @@ def test_the_spatial_order_keeps_an_image_region_of_every_layer_on_one_chip():
 
     spatial = _spatial_order(parts)
     assert sorted(spatial) == list(range(parts.n_cores))
-    by_layer = _orders(parts, traffic)[0]
+    by_layer = _orders(parts, traffic, -(-parts.n_cores // per_chip))[0]
     assert fill_cut(spatial) < 0.5 * fill_cut(by_layer)
     assert place(parts, target).inter_chip_routes <= fill_cut(spatial)
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from snncompiler.commands import add_model_options, model_overrides
 from snncompiler.errors import ArtifactError
-from snncompiler.frontends.nir_import import DEFAULT_DT_S, DEFAULT_TARGET
+from snncompiler.frontends.nir_options import DEFAULT_DT_S, DEFAULT_TARGET
 from snncompiler.recipe import Recipe, resolve_recipe
 from snncompiler.safe_files import check_output_file
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from snncompiler.ir import graph as ir
 from snncompiler.errors import UnsupportedLayerError
-from snncompiler.frontends.nir_import import DEFAULT_DT_S
+from snncompiler.frontends.nir_options import DEFAULT_DT_S
 from snncompiler.frontends.nir_neurons import REFRACTORY_KEY
 from snncompiler.safe_files import write_file_atomically
 

@@ -277,7 +277,7 @@ def load_model(path, *, weights=None, input_shape=None, nir_options=None) -> Loa
     input_shape
         Per-sample input shape, channels first; overrides the definition's ``INPUT_SHAPE``.
     nir_options
-        How to read a ``.nir`` graph (:class:`~snncompiler.frontends.nir_import.NirOptions`:
+        How to read a ``.nir`` graph (:class:`~snncompiler.frontends.nir_options.NirOptions`:
         time step, exporter flavor); None: the defaults.
 
     Raises

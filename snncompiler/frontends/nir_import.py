@@ -15,7 +15,7 @@ its ``alpha``/``beta`` to ``tau = dt / (1 - beta)`` (with ``dt = 1e-4`` s fixed 
 i.e. Euler on a grid of ``dt = 2^-12``. Rockpool and other exact-exponential simulators need
 ``discretization="exp"``. How each exporter's file differs from NIR's equations (gain,
 refractory period, what its time constants mean) is a *flavor*
-(:data:`~snncompiler.frontends.nir_neurons.FLAVORS`, ``NirOptions.flavor``).
+(:data:`~snncompiler.frontends.nir_options.FLAVORS`, ``NirOptions.flavor``).
 
 The time step: NIR files from snnTorch and Norse carry none, and the decays depend on it, so
 there is no default. It comes from the graph's ``metadata["dt"]`` (our exporter writes it), from
@@ -79,42 +79,19 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Annotated, Literal
 
 import networkx as nx
 import nir
 import numpy as np
-from pydantic import Field
 
 from snncompiler.ir import graph as ir
 from snncompiler.errors import ModelFormatError, UnsupportedLayerError
 from snncompiler.frontends.fold import fold_bare_pools
-from snncompiler.frontends.nir_neurons import (FLAVORS, ApproximationWarning, Context, Unsupported,
-                                               as_float_array, collapse, neuron_node, step_seconds)
+from snncompiler.frontends.nir_neurons import (ApproximationWarning, Context, Unsupported, as_float_array,
+                                               collapse, neuron_node, step_seconds)
+from snncompiler.frontends.nir_options import DEFAULT_TARGET, FLAVORS, NirOptions
 from snncompiler.safe_files import check_hdf5_sizes
-from snncompiler.schema import StrictOptions
 from snncompiler.target import load_target
-
-#: One SNN step per millisecond of events (DESIGN section 5): the time step our exporter writes.
-DEFAULT_DT_S = 1e-3
-DISCRETIZATIONS = ("euler", "exp")
-#: The target whose registers define the decay grid when none is given.
-DEFAULT_TARGET = "kapoho-bay"
-
-
-class NirOptions(StrictOptions):
-    r"""Options of reading a NIR graph (module docstring), embedded as they are in the recipe.
-
-    ``dt_s``: seconds per step where the file has no ``metadata["dt"]`` (None: from the file or
-    the flavor, else refused). ``flavor``: the exporter's conventions, one of
-    :data:`~snncompiler.frontends.nir_neurons.FLAVORS`. ``discretization``: ``"euler"``
-    (:math:`d = 1 - dt/\tau`) or ``"exp"`` (:math:`d = e^{-dt/\tau}`).
-    """
-
-    dt_s: Annotated[float, Field(gt=0, le=1, strict=False)] | None = None
-    flavor: Literal[tuple(FLAVORS)] = "spec"  # type: ignore[valid-type]
-    discretization: Literal[DISCRETIZATIONS] = "euler"  # type: ignore[valid-type]
-
 
 @dataclass(frozen=True)
 class _Converted:

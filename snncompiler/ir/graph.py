@@ -11,9 +11,10 @@ of compartments on Loihi is. :meth:`Graph.spiking_layers` returns them in order.
 
 from __future__ import annotations
 
+import graphlib
+import heapq
 from dataclasses import dataclass, field
 
-import networkx as nx
 import numpy as np
 
 from snncompiler.errors import GraphError
@@ -155,11 +156,17 @@ class Graph:
     nodes: dict[str, Node]
     edges: list[tuple[str, str]] = field(default_factory=list)
 
-    def _digraph(self) -> nx.DiGraph:
-        g = nx.DiGraph()
-        g.add_nodes_from(self.nodes)
-        g.add_edges_from(self.edges)
-        return g
+    def _sorter(self) -> graphlib.TopologicalSorter:
+        """The edges as a prepared :class:`graphlib.TopologicalSorter`; a cycle raises
+        :class:`GraphError` naming it."""
+        sorter = graphlib.TopologicalSorter({name: () for name in self.nodes})
+        for a, b in self.edges:
+            sorter.add(b, a)
+        try:
+            sorter.prepare()
+        except graphlib.CycleError as err:
+            raise GraphError("the graph has a cycle", [" -> ".join(map(str, err.args[1]))]) from None
+        return sorter
 
     def validate(self) -> None:
         """Raise :class:`GraphError` listing every dangling edge, cycle and shape mismatch."""
@@ -167,11 +174,12 @@ class Graph:
                     for a, b in self.edges for n in (a, b) if n not in self.nodes]
         if problems:
             raise GraphError("the graph has dangling edges", problems)
-        g = self._digraph()
-        if not nx.is_directed_acyclic_graph(g):
-            raise GraphError("the graph has a cycle", [" -> ".join(map(str, c)) for c in nx.simple_cycles(g)][:5])
+        self._sorter()
+        in_degree = dict.fromkeys(self.nodes, 0)
+        for _, b in set(self.edges):
+            in_degree[b] += 1
         for name, node in self.nodes.items():
-            n_in = g.in_degree(name)
+            n_in = in_degree[name]
             if isinstance(node, Input) and n_in:
                 problems.append(f"{name} (Input) has {n_in} incoming edges")
             elif not isinstance(node, Input) and n_in != 1:
@@ -182,8 +190,20 @@ class Graph:
         self.infer_shapes()
 
     def order(self) -> list[str]:
-        """Node names in a deterministic topological order."""
-        return list(nx.lexicographical_topological_sort(self._digraph(), key=list(self.nodes).index))
+        """Node names in a deterministic topological order: of the nodes whose inputs are all
+        placed, the one added to ``nodes`` first comes next (the lexicographic order by
+        insertion)."""
+        sorter, index = self._sorter(), {name: i for i, name in enumerate(self.nodes)}
+        ready = [(index[name], name) for name in sorter.get_ready()]
+        heapq.heapify(ready)
+        order = []
+        while ready:
+            _, name = heapq.heappop(ready)
+            order.append(name)
+            sorter.done(name)
+            for successor in sorter.get_ready():
+                heapq.heappush(ready, (index[successor], successor))
+        return order
 
     def predecessor(self, name: str) -> str | None:
         preds = [a for a, b in self.edges if b == name]

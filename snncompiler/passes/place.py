@@ -24,7 +24,6 @@ can be written on failure.
 
 from __future__ import annotations
 
-import networkx as nx
 import numpy as np
 import pymetis
 
@@ -107,6 +106,8 @@ def _refine_pair(traffic: np.ndarray, incident: tuple[np.ndarray, np.ndarray], c
     gain = np.bincount(np.searchsorted(nodes, within[:, :2].ravel()), np.repeat(signed, 2), nodes.size)
     if gain[on_a].max() + gain[~on_a].max() <= 0:
         return chip
+    import networkx as nx  # only where cores span chips: a one-chip compile skips its import (0.13 s)
+
     graph = nx.Graph()
     graph.add_nodes_from(nodes.tolist())
     graph.add_weighted_edges_from(_merged_edges(within))
@@ -162,12 +163,17 @@ def _too_big(partitioning: Partitioning, target: Target, placement: Placement) -
                           partitioning=partitioning)
 
 
-def _orders(partitioning: Partitioning, traffic: np.ndarray) -> list[np.ndarray]:
-    """Candidate core orders to fill chips with: by layer, and reverse Cuthill-McKee over the
-    traffic graph (keeps heavily connected cores close in the order)."""
+def _orders(partitioning: Partitioning, traffic: np.ndarray, n_chips: int) -> list[np.ndarray]:
+    """Candidate core orders to fill ``n_chips`` chips with: by layer, reverse Cuthill-McKee
+    over the traffic graph (keeps heavily connected cores close in the order), barycentre and
+    spatial. On one chip no order cuts a route, so the first, by layer, is the only one."""
     n = partitioning.n_cores
     by_layer = np.argsort([min(partitioning.pieces[p].layer_index for p in c.pieces)
                            for c in partitioning.cores], kind="stable")
+    if n_chips == 1:
+        return [by_layer]
+    import networkx as nx  # only where cores span chips: a one-chip compile skips its import (0.13 s)
+
     graph = nx.Graph()
     graph.add_nodes_from(range(n))
     graph.add_edges_from((int(u), int(v)) for u, v, _ in traffic if u != v)
@@ -282,14 +288,14 @@ def place(partitioning: Partitioning, target: Target, seed: int = 0) -> Placemen
     """Place every virtual core on a ``(chip, core)`` of the target (module docstring)."""
     n, per_chip = partitioning.n_cores, target.chip.cores_per_chip
     traffic = traffic_graph(partitioning)
+    n_chips = -(-n // per_chip)
     slot, chip = None, None
-    for order in _orders(partitioning, traffic):
+    for order in _orders(partitioning, traffic, n_chips):
         s = np.empty(n, dtype=np.int64)
         s[order] = np.arange(n)
         if chip is None or _inter_chip(traffic, s // per_chip) < _inter_chip(traffic, chip):
             slot, chip = s, s // per_chip
-    n_chips = -(-n // per_chip)
-    if n_chips <= target.n_chips:
+    if 1 < n_chips <= target.n_chips:
         metis = metis_chips(traffic, n, n_chips, per_chip, seed)
         if _inter_chip(traffic, metis) < _inter_chip(traffic, chip):
             chip = metis
