@@ -10,11 +10,18 @@ baseline) and then on ``--jobs`` worker processes, whose start-up (a fresh inter
 importing the package, loading the build) is inside the timed region. Prints the speed-up
 and whether the results are identical. The evaluation is imported only where it runs: a
 ``spawn`` worker re-imports this script, and the renderers need no torch.
+
+The machine's own ceiling comes first: a CPU-bound loop timed alone and then as ``--jobs``
+copies at once. Where the cores slow each other down (virtual CPUs sharing a physical core,
+a shared cache, a busy host), ``jobs`` copies do less than ``jobs`` times the work of one,
+and no batch mode can beat that ratio; each speed-up is also printed as a share of it.
 """
 
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +31,8 @@ import numpy as np
 from snncompiler.dodging.dataset import synthesize_sets
 
 SETS = ("ball_indoor_normal", "ball_indoor_low", "human_indoor_normal", "human_outdoor_low")
+#: The ceiling's loop: pure interpreter work, no memory traffic to speak of (about 1.5 s).
+BUSY_LOOP = "s = 0\nfor i in range(30_000_000):\n    s += i * i"
 
 
 def timed(fn):
@@ -32,11 +41,23 @@ def timed(fn):
     return value, time.perf_counter() - start
 
 
+def machine_ceiling(jobs: int) -> float:
+    """How many times one process's work ``jobs`` copies of :data:`BUSY_LOOP` do at once."""
+    command = [sys.executable, "-c", BUSY_LOOP]
+    _, alone = timed(lambda: subprocess.run(command, check=True))
+    _, together = timed(lambda: [process.wait() for process in
+                                 [subprocess.Popen(command) for _ in range(jobs)]])
+    return jobs * alone / together
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--n", type=int, default=96, help="samples per set")
     args = parser.parse_args()
+    ceiling = machine_ceiling(args.jobs)
+    print(f"machine: {args.jobs} copies of a CPU-bound loop at once do {ceiling:.2f}x the work "
+          f"of one (the most --jobs {args.jobs} can gain here)")
     from snncompiler.dodging.evaluate import EvalTask, compile_dodgenet, evaluate_tasks, shipped_weights
     weights = shipped_weights(100)
     with tempfile.TemporaryDirectory() as tmp:
@@ -49,13 +70,15 @@ def main() -> None:
     same = all(a.as_dict() == b.as_dict() for a, b in zip(one, many))
     n = len(tasks) * args.n
     print(f"eval: {n} windows (W = 100 ms, chip only): 1 process {n / t_one:.1f} inf/s, "
-          f"{args.jobs} processes {n / t_many:.1f} inf/s: speed-up {t_one / t_many:.2f}x; identical: {same}")
+          f"{args.jobs} processes {n / t_many:.1f} inf/s: speed-up {t_one / t_many:.2f}x "
+          f"({t_one / t_many / ceiling:.0%} of the machine's); identical: {same}")
     sets_one, d_one = timed(lambda: synthesize_sets(SETS, args.n, 0, 1))
     sets_many, d_many = timed(lambda: synthesize_sets(SETS, args.n, 0, args.jobs))
     same = all(np.array_equal(a.events, b.events) and np.array_equal(a.labels, b.labels)
                for a, b in zip(sets_one, sets_many))
     print(f"dataset synth: {n} samples: 1 process {d_one:.1f} s, {args.jobs} processes "
-          f"{d_many:.1f} s: speed-up {d_one / d_many:.2f}x; identical: {same}")
+          f"{d_many:.1f} s: speed-up {d_one / d_many:.2f}x ({d_one / d_many / ceiling:.0%} of the "
+          f"machine's); identical: {same}")
 
 
 if __name__ == "__main__":

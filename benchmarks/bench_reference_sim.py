@@ -7,10 +7,10 @@ DodgeNet with random weights (seeded), scaled so that one inference makes about 
 events over 16,384 pixels seldom fill a 4x4 window) and the synapse layers' weights are
 multiplied by 2, 2, 1.5 and 8. Input: 600 events per inference, clustered around the image
 centre like an approaching object, over 100 steps, plus the drain steps. One CPU thread
-(numba and torch). The JIT warm-up (compilation, or loading numba's cache) happens before
-the timed region and is printed. The quantized-graph simulator runs the same inputs one
-inference at a time (its batch of 1) and, for reference, batched; the ratio compares the
-per-inference rates at batch 1. The tables are the compiler's own (partition, place,
+(numba, torch and numpy's BLAS pools). The JIT warm-up (compilation, or loading numba's
+cache) happens before the timed region and is printed. The quantized-graph simulator runs
+the same inputs one inference at a time (its batch of 1) and, for reference, batched; the
+ratio compares the per-inference rates at batch 1. The tables are the compiler's own (partition, place,
 build_tables) for Kapoho Bay. The reference simulator is timed twice: on the events as input
 addresses through the event map (how the chip receives them) and on the dense raster
 through the input routes. Then the event-map rate is measured again while a second
@@ -29,7 +29,13 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+from snncompiler.parallel import WORKER_THREADS  # noqa: E402  (standard library only)
+
+# One thread in every pool, set before numpy starts OpenBLAS: its idle threads otherwise spin
+# after the quantized simulator's matrix products and take CPU from the timed loop (measured:
+# 93 inf/s per CPU second with them, 144 without).
+for _key, _value in {**WORKER_THREADS, "NUMBA_NUM_THREADS": "1"}.items():
+    os.environ.setdefault(_key, _value)
 ROOT = Path(__file__).resolve().parents[1]
 
 import numpy as np  # noqa: E402
