@@ -8,7 +8,8 @@ events over 16,384 pixels seldom fill a 4x4 window) and the synapse layers' weig
 multiplied by 2, 2, 1.5 and 8. Input: 600 events per inference, clustered around the image
 centre like an approaching object, over 100 steps, plus the drain steps. One CPU thread
 (numba, torch and numpy's BLAS pools). The JIT warm-up (compilation, or loading numba's
-cache) happens before the timed region and is printed. The quantized-graph simulator runs
+cache) happens before the timed region and is printed, and one untimed pass over the
+inputs warms the caches before the first rate. The quantized-graph simulator runs
 the same inputs one inference at a time (its batch of 1) and, for reference, batched; the
 ratio compares the per-inference rates at batch 1. The tables are the compiler's own (partition, place,
 build_tables) for Kapoho Bay. The reference simulator is timed twice: on the events as input
@@ -114,6 +115,8 @@ def main() -> None:
     print(f"load_program {load_s * 1e3:.0f} ms; JIT warm-up (first run) {time.perf_counter() - start:.2f} s")
     addresses = [_addresses(x, input_shape) for x in inputs]
     steps = inputs[0].shape[0]
+    for a in addresses:  # one untimed pass: caches and the CPU's clock as in the loaded run
+        simulate_addresses(program, steps, [a])
     ev_rate, ev_runs = rate(lambda a: simulate_addresses(program, steps, [a]), addresses)
     ref_rate, ref_runs = rate(lambda x: simulate_tables(program, x), inputs)
     q_rate, q_runs = rate(lambda x: simulate_quantized(qgraph, target, x), inputs)
