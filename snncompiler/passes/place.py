@@ -299,8 +299,9 @@ def place(partitioning: Partitioning, target: Target, seed: int = 0) -> Placemen
         metis = metis_chips(traffic, n, n_chips, per_chip, seed)
         if _inter_chip(traffic, metis) < _inter_chip(traffic, chip):
             chip = metis
-    incident = _incident_edges(traffic, n)
-    for a, b in _exchanging_pairs(traffic, chip):
+    pairs = _exchanging_pairs(traffic, chip)
+    incident = _incident_edges(traffic, n) if pairs else None
+    for a, b in pairs:
         chip = _refine_pair(traffic, incident, chip, a, b, seed)
     core = np.zeros(n, dtype=np.int64)
     for c in np.unique(chip):
