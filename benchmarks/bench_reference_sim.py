@@ -178,10 +178,7 @@ def print_kernel_breakdown(program, run, address, steps: int) -> None:
         axons = [routes.axon[routes.ptr[a]:routes.ptr[a + 1]] for a in source[step == t]]
         axons += [net.out_axon[net.out_ptr[c]:net.out_ptr[c + 1]] for c in comp[when == t]]
         messages.append(np.concatenate(axons + [np.zeros(0, np.int64)]))
-    n = net.comp_neuron.size
-    n_blocks = (n >> kernel.BLOCK_BITS) + 1
-    q, hit = np.zeros(n, np.int32), np.zeros(n_blocks, np.uint64)
-    pending = np.zeros((n_blocks >> 6) + 1, np.uint64)
+    (_, _, q, _, hit), pending = kernel.initial_state(net)
     core_step = np.zeros((len(program.tables.cores), 2), np.int64)
     dense = net.axon_table[:, kernel.AXON_RUN_HI] <= net.axon_table[:, kernel.AXON_RUN_LO]
 

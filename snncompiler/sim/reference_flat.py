@@ -8,7 +8,7 @@ become global axon ids. Every table is checked to stay inside the tables (a wron
 Synapse values are the products :math:`w_s = W_s 2^{6 + e_L}` (with the chip's floor for
 negative exponents: :func:`snncompiler.quant.synaptic_weight`), divided by the largest power
 of two common to their list and stored in the narrowest integer type that holds them (int8
-for DodgeNet). Each axon's entries are packed into one 16-byte row of ``axon_table``
+for DodgeNet). Each axon's entries are packed into one 32-byte row of ``axon_table``
 (columns ``AXON_*``), its list into runs of consecutive targets (:func:`_axon_arrays`).
 Profiles become constants of *segments*, runs of compartments within a kernel block that
 share them (:mod:`snncompiler.quant`, :func:`_segments`). The kernel is memory-bound, so

@@ -14,7 +14,10 @@ At each step ``t``:
    (a dense list is one run; DodgeNet's others are a few runs of 16-64): each run is one
    contiguous, vectorized slice addition. Then, per block a run reaches, the bits of the
    compartments it reached are set in the block's *hit* word and the block in ``pending``:
-   no per-synapse bookkeeping.
+   no per-synapse bookkeeping. A run of at most ``SHORT_RUN`` compartments (nearly all of
+   DodgeNet's) reaches at most three blocks, and sets their words without a branch
+   (:func:`_short_run_blocks`): the branches of a loop over a varying number of blocks were
+   mispredicted often enough to cost 5% of an inference.
 3. **Advance** (:func:`advance_blocks`): the pending blocks, in increasing order (the memory
    streams stay sequential), are cleared from the bitmap and advanced whole: each of their
    compartments goes through :func:`advance` (the arithmetic of
@@ -38,9 +41,10 @@ exact modulo :math:`2^{32}`, and :math:`2^{input\_bits + 1}` divides :math:`2^{3
 (``reference_flat`` checks ``input_bits <= 31``), so wrapping the int32 sum to ``input_bits``
 plus sign in :func:`advance` gives the same value as wrapping the exact sum. ``u`` is stored
 after its wrap to ``current_bits`` plus sign (checked ``<= 30``), ``v`` after its clip to
-``[vmin, vmax]`` (checked to lie in int32), the refractory count is at most ``refractDelay``
-(stored in the type of ``net.refract``, which holds every delay); products such as
-``u * mult_u`` are formed in int64 in :func:`advance`.
+``[vmin, vmax]`` (checked to lie in int32), both in one int64 word per compartment
+(``uv = u * 2^32 + (v mod 2^32)``, :func:`_pack`: one load and one store per update); the
+refractory count is at most ``refractDelay`` (stored in the type of ``net.refract``, which
+holds every delay); products such as ``u * mult_u`` are formed in int64 in :func:`advance`.
 
 **Memory traffic** sets the speed (every step streams the lists of its messages): all
 load-time arrays are in the narrowest integer type that holds them (``reference_flat``),
@@ -70,6 +74,10 @@ KIND_CORE, KIND_CHIP, KIND_BOARD = 0, 1, 2
 #: 4 was measured slower on DodgeNet (per-block overhead), 5 is the best that fits.
 BLOCK_BITS = 5
 
+#: The longest run whose blocks :func:`_short_run_blocks` sets: one that starts at a block's
+#: last compartment and reaches into the third block.
+SHORT_RUN = 2 * (1 << BLOCK_BITS) + 1
+
 #: Columns of ``net.axon_table``, one 32-byte int32 row per global input axon: its list's
 #: synapses ``AXON_SYN_LO:AXON_SYN_HI``, inline its first run (synapses
 #: ``AXON_SYN_LO:AXON_FIRST_HI`` to compartments ``AXON_TARGET`` onwards), the shift of its
@@ -89,6 +97,8 @@ RUN_SYNAPSE, RUN_OFFSET = range(2)
 _ONE = np.uint64(1)
 #: The last compartment's position in a block.
 _LAST = np.uint64((1 << BLOCK_BITS) - 1)
+_SHORT_RUN = np.uint64(SHORT_RUN)
+_LOW_32 = np.int64(0xFFFFFFFF)
 
 
 @njit(cache=True)
@@ -149,6 +159,9 @@ def _add_run(q, hit, pending, syn_weight, scale, first_q, first_w, size):
     block_bits = np.uint64(BLOCK_BITS)
     for i in range(size):
         q[first_q + i] += scale * syn_weight[first_w + i]
+    if size <= _SHORT_RUN:
+        _short_run_blocks(hit, pending, first_q, size)
+        return
     last = first_q + size - _ONE
     # The blocks first_q..last: none for an empty run (whose last would wrap around).
     n_blocks = (last >> block_bits) - (first_q >> block_bits) + _ONE if size else _ONE * 0
@@ -159,18 +172,43 @@ def _add_run(q, hit, pending, syn_weight, scale, first_q, first_w, size):
         pending[b >> np.uint64(6)] |= _ONE << (b & np.uint64(63))
 
 
+@njit(cache=True, inline="always")
+def _short_run_blocks(hit, pending, first_q, size):
+    """The hit bits and pending blocks of a run of ``size <= SHORT_RUN`` compartments from
+    ``first_q``, without a branch: the run covers positions ``start:start + size`` of the
+    three blocks from its first (``start = first_q mod 2^BLOCK_BITS``), and block ``w`` of
+    them gets the bits ``[start - 32 w, start + size - 32 w)`` clipped to ``[0, 32)``; a block
+    it misses gets none and is not set pending. The third block may lie past the last
+    compartment: ``hit`` and ``pending`` have room for it (:func:`initial_state`)."""
+    first_block = first_q >> np.uint64(BLOCK_BITS)
+    start = np.int64(first_q & _LAST)
+    end = start + np.int64(size)
+    for w in range(3):
+        reached = _low_bits(end - (w << BLOCK_BITS)) & ~_low_bits(start - (w << BLOCK_BITS))
+        b = first_block + np.uint64(w)
+        hit[b] |= reached
+        pending[b >> np.uint64(6)] |= np.uint64(reached != 0) << (b & np.uint64(63))
+
+
+@njit(cache=True, inline="always")
+def _low_bits(n):
+    """A uint64 with its ``clip(n, 0, 2^BLOCK_BITS)`` lowest bits set."""
+    return (_ONE << np.uint64(min(max(n, 0), 1 << BLOCK_BITS))) - _ONE
+
+
 @njit(cache=True)
 def advance_blocks(net, state, regs, pending, spikes, core_step):
     """Advance the pending blocks one step (module docstring, steps 3-4); returns
     ``(n_spikes, n_updates)`` with ``spikes[:n_spikes]`` the compartments that spiked.
 
-    ``state`` is ``(u, v, r, q, live, hit)``, the last two one bit per compartment, a word
-    per block; ``pending`` ends holding the blocks of the live compartments (each word is
-    read and cleared before its blocks set bits for ``t + 1``). A block is a few
+    ``state`` is ``(uv, r, q, live, hit)``, ``uv`` the packed ``u`` and ``v`` (:func:`_pack`),
+    the last two one bit per compartment, a word per block; ``pending`` ends holding the
+    blocks of the live compartments (each word is read and cleared before its blocks set
+    bits for ``t + 1``). A block is a few
     *segments* (``net.segment``, columns ``SEG_*``): runs of compartments that share all
     constants and a core, so the inner loop reads its constants as scalars.
     """
-    u, v, r, q, live, hit = state
+    uv, r, q, live, hit = state
     segment, block_segments = net.segment, net.block_segments
     decay_bits, input_bits, current_bits = regs
     n_spikes = n_updates = 0
@@ -191,17 +229,18 @@ def advance_blocks(net, state, regs, pending, spikes, core_step):
                 bias, threshold = segment[s, SEG_BIAS], segment[s, SEG_THRESHOLD]
                 refract, always = segment[s, SEG_REFRACT], segment[s, SEG_ALWAYS]
                 vmin, vmax = segment[s, SEG_VMIN], segment[s, SEG_VMAX]
-                n_active = 0
                 for i in range(size):
                     c = first + i
-                    uc, vc, rc, spiked = advance(u[c], v[c], r[c], q[c], mult_u, mult_v, bias,
-                                                 threshold, refract, vmin, vmax, decay_bits,
-                                                 input_bits, current_bits)
-                    u[c], v[c], r[c], q[c] = uc, vc, rc, 0
+                    packed = uv[c]
+                    uc, vc, rc, spiked = advance(packed >> 32, np.int32(packed & _LOW_32), r[c],
+                                                 q[c], mult_u, mult_v, bias, threshold, refract,
+                                                 vmin, vmax, decay_bits, input_bits, current_bits)
+                    uv[c], r[c], q[c] = _pack(uc, vc), rc, 0
                     keep = (uc != 0) | (vc != 0) | (rc != 0) | (always != 0)
-                    n_active += (active >> (at + i)) & _ONE
                     alive |= np.uint64(keep) << (at + i)
                     fired |= np.uint64(spiked) << (at + i)
+                in_segment = (_ONE << size) - _ONE  # size < 64: a block has 2^BLOCK_BITS
+                n_active = _popcount((active >> at) & in_segment)
                 n_updates += n_active
                 core_step[segment[s, SEG_CORE], 1] += n_active
             live[b] = alive
@@ -214,16 +253,27 @@ def advance_blocks(net, state, regs, pending, spikes, core_step):
     return n_spikes, n_updates
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _pack(u, v):
+    """``u`` and ``v`` (each in int32) in one int64: ``u`` the high half, ``v mod 2^32`` the
+    low; ``packed >> 32`` and ``int32(packed & (2^32 - 1))`` read them back."""
+    return (np.int64(u) << 32) | (np.int64(v) & _LOW_32)
+
+
+@njit(cache=True, inline="always")
 def _lowest_bit(bits):
-    """Index of the lowest set bit of a nonzero uint64 (a binary search, branch-light)."""
-    j = 0
-    for shift in (32, 16, 8, 4, 2, 1):
-        low = bits & ((_ONE << np.uint64(shift)) - _ONE)
-        if not low:
-            bits >>= np.uint64(shift)
-            j += shift
-    return j
+    """Index of the lowest set bit of a nonzero uint64: the count of the ones below it.
+    Branch-free (a binary search's data-dependent branches cost 4% of an inference)."""
+    return _popcount((bits & (~bits + _ONE)) - _ONE)
+
+
+@njit(cache=True, inline="always")
+def _popcount(bits):
+    """The number of set bits of a uint64 (the SWAR sum, which LLVM compiles to ``popcnt``)."""
+    bits = bits - ((bits >> np.uint64(1)) & np.uint64(0x5555555555555555))
+    bits = (bits & np.uint64(0x3333333333333333)) + ((bits >> np.uint64(2)) & np.uint64(0x3333333333333333))
+    bits = (bits + (bits >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+    return np.int64((bits * np.uint64(0x0101010101010101)) >> np.uint64(56))
 
 
 @njit(cache=True)
@@ -252,18 +302,20 @@ def gather_messages(stim_source, stim_count, lo, hi, src_ptr, src_axon, spikes, 
 
 @njit(cache=True)
 def initial_state(net):
-    """Fresh compartment state ``(u, v, r, q, live, hit)`` and ``pending`` bitmap: all at
-    rest, the always-active compartments live and their blocks pending."""
+    """Fresh compartment state ``(uv, r, q, live, hit)`` and ``pending`` bitmap: all at
+    rest, the always-active compartments live and their blocks pending. ``hit`` and
+    ``pending`` hold two blocks past the last, which a short run may name
+    (:func:`_short_run_blocks`) without setting a bit."""
     n = net.comp_neuron.size
     n_blocks = (n >> BLOCK_BITS) + 1
-    live, pending = np.zeros(n_blocks, np.uint64), np.zeros((n_blocks >> 6) + 1, np.uint64)
+    live, pending = np.zeros(n_blocks, np.uint64), np.zeros(((n_blocks + 2) >> 6) + 1, np.uint64)
     for c in np.flatnonzero(net.always_active):
         b = c >> BLOCK_BITS
         live[b] |= _ONE << np.uint64(c & _LAST)
         pending[b >> 6] |= _ONE << np.uint64(b & 63)
     # r is at most the largest refractory delay: it fits the type of net.refract.
-    state = (np.zeros(n, np.int32), np.zeros(n, np.int32), np.zeros_like(net.refract),
-             np.zeros(n, np.int32), live, np.zeros(n_blocks, np.uint64))
+    state = (np.zeros(n, np.int64), np.zeros_like(net.refract), np.zeros(n, np.int32), live,
+             np.zeros(n_blocks + 2, np.uint64))
     return state, pending
 
 
@@ -277,7 +329,7 @@ def run_step(stim_source, stim_count, lo, hi, src_ptr, src_axon, net, regs, stat
     n_messages = gather_messages(stim_source, stim_count, lo, hi, src_ptr, src_axon, spikes,
                                  n_spikes, net, message_axon, message_count, counters)
     synops_before = core_step[:, 0].sum()
-    deliver(n_messages, message_axon, message_count, net, state[3], state[5], pending, core_step)
+    deliver(n_messages, message_axon, message_count, net, state[2], state[4], pending, core_step)
     counters[C_SYNOPS] += core_step[:, 0].sum() - synops_before
     n_spikes, n_updates = advance_blocks(net, state, regs, pending, spikes, core_step)
     counters[C_UPDATES] += n_updates
