@@ -20,34 +20,22 @@ and no batch mode can beat that ratio; each speed-up is also printed as a share 
 from __future__ import annotations
 
 import argparse
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from host import machine_ceiling  # benchmarks/host.py
 
 from snncompiler.dodging.dataset import synthesize_sets
 
 SETS = ("ball_indoor_normal", "ball_indoor_low", "human_indoor_normal", "human_outdoor_low")
-#: The ceiling's loop: pure interpreter work, no memory traffic to speak of (about 1.5 s).
-BUSY_LOOP = "s = 0\nfor i in range(30_000_000):\n    s += i * i"
 
 
 def timed(fn):
     start = time.perf_counter()
     value = fn()
     return value, time.perf_counter() - start
-
-
-def machine_ceiling(jobs: int) -> float:
-    """How many times one process's work ``jobs`` copies of :data:`BUSY_LOOP` do at once."""
-    command = [sys.executable, "-c", BUSY_LOOP]
-    _, alone = timed(lambda: subprocess.run(command, check=True))
-    _, together = timed(lambda: [process.wait() for process in
-                                 [subprocess.Popen(command) for _ in range(jobs)]])
-    return jobs * alone / together
 
 
 def main() -> None:

@@ -17,6 +17,8 @@ addresses through the event map (how the chip receives them) and on the dense ra
 through the input routes. Then the event-map rate is measured again while a second
 CPU-bound process (a busy loop this script starts and stops) runs beside it: the quiet and
 the loaded rate (on a machine that others share, "quiet" means without our second process).
+A busy loop timed before and after the rates (:mod:`host`) shows whether the host itself
+changed speed during the run.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from host import busy_loop_seconds  # noqa: E402  (benchmarks/host.py)
 
 from snncompiler.frontends.model_files import import_definition  # noqa: E402
 from snncompiler.ir.event_map import input_address  # noqa: E402
@@ -102,6 +105,7 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true", help="print where the time goes")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    host_before = busy_loop_seconds()
     target = load_target("kapoho-bay")
     qgraph, input_shape = benchmark_network(target)
     tables = build_tables(qgraph, place(partition(qgraph, target), target), target)
@@ -142,6 +146,10 @@ def main() -> None:
     print(f"reference simulator, events, beside a CPU-bound process: {loaded_rate:8.1f} inf/s "
           f"(loaded / quiet = {loaded_rate / ev_rate:.2f}; paper's Kapoho Bay "
           f"{target.measured.inferences_per_s:g} inf/s: {loaded_rate / target.measured.inferences_per_s:.2f}x)")
+    host_after = busy_loop_seconds()
+    print(f"host speed: the busy loop took {host_before:.2f} s before and {host_after:.2f} s "
+          f"after the rates (about 1.5 s on a quiet 2-core VM: a larger figure means a slower "
+          f"host, and the rates above are slower with it)")
     print(f"ratio reference (events) / quantized (batch 1): {ev_rate / q_rate:.2f}; "
           f"paper's Kapoho Bay: {target.measured.inferences_per_s:g} inf/s "
           f"(reference / paper = {ev_rate / target.measured.inferences_per_s:.2f}); bit-exact: {same}")
