@@ -7,6 +7,11 @@ which never sees the tables.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -387,3 +392,17 @@ def _rebuild_and_compare(seed: int, tmp_path) -> int:
         axon += ax.n_axons
     assert axon == table.shape[0]
     return n_multi
+
+
+@pytest.mark.slow
+def test_kernel_indexes_inside_its_arrays(tmp_path):
+    """numba does not check indices: the kernel's oracle, random-network and DodgeNet cases
+    run again with ``NUMBA_BOUNDSCHECK=1`` (a fresh JIT cache), where an index past an array
+    (such as a short run's third block past ``hit``, were its padding gone) is an IndexError."""
+    env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(tmp_path / "jit")}
+    cases = "block_kernel or random_networks_bit_exact_on or dodgenet_bit_exact_on"
+    result = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                             __file__, "-k", cases], env=env, capture_output=True, text=True,
+                            cwd=Path(__file__).parents[1])
+    assert result.returncode == 0, result.stdout[-3000:]
+    assert " passed" in result.stdout and "failed" not in result.stdout
