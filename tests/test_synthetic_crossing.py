@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from snncompiler.dodging.dataset import SET_NAMES, balanced_labels, lateral_speeds
 from snncompiler.errors import ConfigError
-from snncompiler.events.synthetic import LIGHTINGS, render_sample
+from snncompiler.events.synthetic import LIGHTINGS, render_resized, render_sample
 from snncompiler.events.synthetic_crossing import (ANCHOR_S, CROSSING, CrossingParams,
                                                    crossing_scene, flicker_events,
                                                    hot_pixel_events, random_shake)
@@ -159,3 +160,19 @@ def test_unknown_scenario_is_refused():
         render_sample(np.random.default_rng(0), "ball", 1, LIGHTINGS["indoor_normal"],
                       scenario="spiral")
 
+
+
+def test_lateral_speeds_are_those_the_samples_are_rendered_with():
+    """``lateral_speeds`` draws only each sample's scene; the rendered sample (the same
+    generator, as ``snnc dataset synth`` seeds it) reports the same speed, whose sign is
+    the label's side (positive, left to right, is label 0)."""
+    name, n, seed = "ball_indoor_low", 6, 2
+    set_index = SET_NAMES.index(name)
+    speeds = lateral_speeds(name, n, seed)
+    for i, (speed, label) in enumerate(zip(speeds, balanced_labels(n, seed, set_index))):
+        side = -1 if label == 0 else 1
+        sample = render_resized(np.random.default_rng([seed, set_index, i]), "ball", side,
+                                LIGHTINGS["indoor_low"])
+        assert sample.speed_px_s == speed and np.sign(speed) == -side
+    low, high = CROSSING.ball_speed_px_s
+    assert np.all((np.abs(speeds) >= low * 0.99) & (np.abs(speeds) <= high * 1.01))

@@ -48,7 +48,7 @@ import numpy as np
 
 from snncompiler.errors import ConfigError, EventFormatError
 from snncompiler.events.prepare import DEFAULT_STEP_US, PAPER_SIZE, bin_events
-from snncompiler.events.synthetic import LIGHTINGS, SCENARIOS, SENSOR, render_resized
+from snncompiler.events.synthetic import LIGHTINGS, SCENARIOS, SENSOR, draw_scene, render_resized
 from snncompiler.events.synthetic_scene import DAVIS346_SIZE
 from snncompiler.events.types import EventStream, make_events
 from snncompiler.parallel import check_jobs, ordered_map
@@ -141,6 +141,17 @@ def _render(job: SampleJob) -> tuple[np.ndarray, int, int]:
                             -1 if label == 0 else 1, LIGHTINGS[spec.lighting], duration_ms,
                             scenario=scenario)
     return sample.stream.events, sample.n_object_events, sample.n_noise_events
+
+
+def lateral_speeds(name: str, n: int, seed: int) -> np.ndarray:
+    """The main object's signed lateral image speed (DAVIS346 px/s; positive is left to
+    right) of each of the first ``n`` ``crossing`` samples of set ``name``: the scene each
+    sample's generator draws first (module docstring, Seeds), without rendering its events."""
+    set_index, spec = _spec(name)
+    outdoor = LIGHTINGS[spec.lighting].outdoor
+    return np.array([draw_scene(np.random.default_rng([seed, set_index, i]), spec.kind,
+                                -1 if label == 0 else 1, outdoor).speed_px_s
+                     for i, label in enumerate(balanced_labels(n, seed, set_index))])
 
 
 def _set_jobs(name: str, n: int, seed: int, duration_ms: float,

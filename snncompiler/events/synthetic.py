@@ -47,6 +47,7 @@ ms for a ball and 60-120 ms for a human on a shared 2-core machine.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -216,6 +217,31 @@ class SyntheticSample:
     lighting: str
     n_object_events: int
     n_noise_events: int
+    speed_px_s: float | None = None
+    """The main object's signed lateral image speed (``crossing`` only; :class:`Scene`)."""
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What one sample shows: the background, the objects (painted in order), the chassis
+    shake (``crossing`` only) and the main object's signed lateral image speed in px/s
+    (``crossing`` only; positive is left to right, i.e. label 0)."""
+
+    background: np.ndarray
+    objects: tuple
+    shake: Shake | None
+    speed_px_s: float | None
+
+
+def draw_scene(rng: np.random.Generator, kind: str, side: int, outdoor: bool,
+               size: tuple[int, int] = DAVIS346_SIZE, scenario: str = "crossing") -> Scene:
+    """The first draws of a sample from ``rng``: its :class:`Scene` (:func:`render_sample`
+    makes the same draws first, so a sample's scene is known without rendering its events)."""
+    background = make_background(rng, size, outdoor)
+    if scenario == "looming":
+        return Scene(background, (random_object(rng, kind, side, outdoor, background),), None, None)
+    scene = crossing_scene(rng, kind, side, background)
+    return Scene(background, scene.objects, scene.shake, scene.speed_px_s)
 
 
 def _disjoint(boxes: list) -> list:
@@ -307,12 +333,8 @@ def render_sample(rng: np.random.Generator, kind: str, side: int, lighting: Ligh
     if scenario not in SCENARIOS:
         raise ConfigError(f"scenario {scenario!r} is not one of {SCENARIOS}")
     width, height = size
-    background = make_background(rng, size, lighting.outdoor)
-    if scenario == "looming":
-        objects, shake = (random_object(rng, kind, side, lighting.outdoor, background),), None
-    else:
-        scene = crossing_scene(rng, kind, side, background)
-        objects, shake = scene.objects, scene.shake
+    scene = draw_scene(rng, kind, side, lighting.outdoor, size, scenario)
+    background, objects, shake = scene.background, scene.objects, scene.shake
     duration_us = int(round(duration_ms * 1000))
     first = background.copy()
     for obj in objects:
@@ -341,7 +363,7 @@ def render_sample(rng: np.random.Generator, kind: str, side: int, lighting: Ligh
     events = make_events(t[order], x[order], y[order], p[order])
     stream = EventStream(events, width, height, f"synthetic:{kind}:{lighting.name}:{scenario}")
     return SyntheticSample(stream, 0 if side < 0 else 1, kind, lighting.name,
-                           int(signal[0].size), int(noise[0].size))
+                           int(signal[0].size), int(noise[0].size), scene.speed_px_s)
 
 
 def render_resized(rng: np.random.Generator, kind: str, side: int, lighting: Lighting,
@@ -349,5 +371,4 @@ def render_resized(rng: np.random.Generator, kind: str, side: int, lighting: Lig
                    scenario: str = "crossing") -> SyntheticSample:
     """:func:`render_sample` followed by the events module's resize to ``size`` (128x128)."""
     sample = render_sample(rng, kind, side, lighting, duration_ms, scenario=scenario)
-    return SyntheticSample(resize_events(sample.stream, size), sample.label, sample.kind,
-                           sample.lighting, sample.n_object_events, sample.n_noise_events)
+    return dataclasses.replace(sample, stream=resize_events(sample.stream, size))
