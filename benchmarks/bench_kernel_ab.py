@@ -41,8 +41,12 @@ LAYOUT = [name for name in dir(reference_kernel)
 
 def baseline_kernel(revision: str, folder: Path):
     """``reference_kernel`` as committed at ``revision``, imported from ``folder``."""
-    source = subprocess.run(["git", "show", f"{revision}:snncompiler/sim/reference_kernel.py"],
-                            cwd=bench.ROOT, check=True, capture_output=True, text=True).stdout
+    shown = subprocess.run(["git", "show", f"{revision}:snncompiler/sim/reference_kernel.py"],
+                           cwd=bench.ROOT, capture_output=True, text=True)
+    if shown.returncode:
+        sys.exit(f"no kernel at --baseline {revision}: {shown.stderr.strip()} (give a commit of "
+                 "this repository's history)")
+    source = shown.stdout
     path = folder / "baseline_kernel.py"
     path.write_text(source)
     spec = importlib.util.spec_from_file_location("baseline_kernel", path)
