@@ -26,6 +26,7 @@ import numpy as np
 
 from snncompiler.dodging.dataset import lateral_speeds, load_set
 from snncompiler.dodging.evaluate import chip_counts, compile_dodgenet, shipped_weights, window_set
+from snncompiler.sim.compare import decide
 
 #: Input pixels per pooled pixel along x, and DAVIS346 pixels per input pixel.
 POOL, SENSOR_PER_INPUT = 4, 346 / 128
@@ -35,12 +36,6 @@ BINS = (0.0, 0.5, 1.0, 2.0, 4.0, np.inf)
 def pooled_distance(speed_px_s: np.ndarray, window_ms: float) -> np.ndarray:
     """Pooled pixels moved in ``window_ms`` at DAVIS346 lateral speed ``speed_px_s``."""
     return np.abs(speed_px_s) * window_ms / 1000 / SENSOR_PER_INPUT / POOL
-
-
-def decided_right(counts: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per window: whether the larger output count is the label's, and whether it is a tie."""
-    tie = counts[:, 0] == counts[:, 1]
-    return (np.argmax(counts, axis=1) == labels) & ~tie, tie
 
 
 def main() -> None:
@@ -60,7 +55,8 @@ def main() -> None:
             speeds = lateral_speeds(name, len(samples), seed)
             for w, net in networks.items():
                 counts, _ = chip_counts(net.program, window_set(samples, w, False), w, net.drain_steps)
-                right, tie = decided_right(counts, samples.labels)
+                decision = decide(counts)
+                right, tie = decision == samples.labels, decision < 0
                 distance = pooled_distance(speeds, w)
                 print(f"\n{name}, W = {w} ms: {right.mean():.1%} of {len(samples)} "
                       f"(ties {tie.mean():.1%})\n")

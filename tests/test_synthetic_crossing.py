@@ -161,7 +161,6 @@ def test_unknown_scenario_is_refused():
                       scenario="spiral")
 
 
-
 def test_lateral_speeds_are_those_the_samples_are_rendered_with():
     """``lateral_speeds`` draws only each sample's scene; the rendered sample (the same
     generator, as ``snnc dataset synth`` seeds it) reports the same speed, whose sign is

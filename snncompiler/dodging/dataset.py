@@ -138,7 +138,7 @@ def _render(job: SampleJob) -> tuple[np.ndarray, int, int]:
     seed, set_index, index, label, duration_ms, scenario = job
     spec = SETS[set_index]
     sample = render_resized(np.random.default_rng([seed, set_index, index]), spec.kind,
-                            -1 if label == 0 else 1, LIGHTINGS[spec.lighting], duration_ms,
+                            _side(label), LIGHTINGS[spec.lighting], duration_ms,
                             scenario=scenario)
     return sample.stream.events, sample.n_object_events, sample.n_noise_events
 
@@ -150,8 +150,13 @@ def lateral_speeds(name: str, n: int, seed: int) -> np.ndarray:
     set_index, spec = _spec(name)
     outdoor = LIGHTINGS[spec.lighting].outdoor
     return np.array([draw_scene(np.random.default_rng([seed, set_index, i]), spec.kind,
-                                -1 if label == 0 else 1, outdoor).speed_px_s
+                                _side(label), outdoor).speed_px_s
                      for i, label in enumerate(balanced_labels(n, seed, set_index))])
+
+
+def _side(label: int) -> int:
+    """The renderer's ``side`` of a label: -1 (from the left) for 0, +1 for 1."""
+    return -1 if label == 0 else 1
 
 
 def _set_jobs(name: str, n: int, seed: int, duration_ms: float,

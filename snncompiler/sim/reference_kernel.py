@@ -162,10 +162,8 @@ def _add_run(q, hit, pending, syn_weight, scale, first_q, first_w, size):
     if size <= _SHORT_RUN:
         _short_run_blocks(hit, pending, first_q, size)
         return
-    last = first_q + size - _ONE
-    # The blocks first_q..last: none for an empty run (whose last would wrap around).
-    n_blocks = (last >> block_bits) - (first_q >> block_bits) + _ONE if size else _ONE * 0
-    for b in range(first_q >> block_bits, (first_q >> block_bits) + n_blocks):
+    last = first_q + size - _ONE  # a long run: not empty
+    for b in range(first_q >> block_bits, (last >> block_bits) + _ONE):
         low = max(first_q, b << block_bits) - (b << block_bits)
         high = min(last, (b << block_bits) | _LAST) - (b << block_bits)
         hit[b] |= ((_ONE << (high - low + _ONE)) - _ONE) << low
@@ -204,9 +202,9 @@ def advance_blocks(net, state, regs, pending, spikes, core_step):
     ``state`` is ``(uv, r, q, live, hit)``, ``uv`` the packed ``u`` and ``v`` (:func:`_pack`),
     the last two one bit per compartment, a word per block; ``pending`` ends holding the
     blocks of the live compartments (each word is read and cleared before its blocks set
-    bits for ``t + 1``). A block is a few
-    *segments* (``net.segment``, columns ``SEG_*``): runs of compartments that share all
-    constants and a core, so the inner loop reads its constants as scalars.
+    bits for ``t + 1``). A block is a few *segments* (``net.segment``, columns ``SEG_*``):
+    runs of compartments that share all constants and a core, so the inner loop reads its
+    constants as scalars.
     """
     uv, r, q, live, hit = state
     segment, block_segments = net.segment, net.block_segments
