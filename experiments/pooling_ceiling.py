@@ -56,9 +56,9 @@ class Windows:
         start_us, window_us = (SAMPLE_MS - window_ms) * 1000, window_ms * 1000
         ev = samples.events
         owner = np.repeat(np.arange(len(samples)), samples.n_events())
-        keep = ev["t"] >= start_us
+        keep = (ev["t"] >= start_us) & (ev["t"] < SAMPLE_MS * 1000)
         ev, owner = ev[keep], owner[keep]
-        b = np.minimum(((ev["t"] - start_us) * bins // window_us).astype(np.int64), bins - 1)
+        b = ((ev["t"] - start_us) * bins // window_us).astype(np.int64)
         x, y = ev["x"].astype(np.int64), ev["y"].astype(np.int64)
         if pooled:
             x, y = x // POOL, y // POOL
