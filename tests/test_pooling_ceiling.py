@@ -1,5 +1,6 @@
-"""experiments/pooling_ceiling.py: its window tensors hold exactly the window's events, its
-augmentation keeps the label's meaning, and its classifier cannot read position."""
+"""experiments/pooling_ceiling.py: its window tensors hold exactly the window's events or a
+layer's spikes, its augmentation keeps the label's meaning, and its classifier cannot read
+position."""
 
 from __future__ import annotations
 
@@ -11,6 +12,10 @@ import torch
 
 from conftest import ROOT
 from snncompiler.dodging.dataset import SAMPLE_MS, synthesize_set
+from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
+from snncompiler.dodging.train import batch_input, count_spiking_layers
+from snncompiler.frontends.model_files import load_model
+from snncompiler.nn import CubaLIF
 
 spec = importlib.util.spec_from_file_location("pooling_ceiling",
                                               ROOT / "experiments" / "pooling_ceiling.py")
@@ -26,7 +31,7 @@ def samples():
 @pytest.mark.parametrize("pooled", [True, False])
 def test_each_event_of_the_window_is_counted_once_in_its_voxel(samples, pooled):
     window_ms, bins = 30, 10
-    counts = np.expm1(pooling_ceiling.Windows(samples, window_ms, bins, pooled)
+    counts = np.expm1(pooling_ceiling.Windows.from_events(samples, window_ms, bins, pooled)
                       .tensor([2, 0]).numpy()).round().astype(np.int64)
     size = 4 if pooled else 1
     for row, index in enumerate([2, 0]):
@@ -64,3 +69,24 @@ def test_the_classifier_gives_a_shifted_lone_blob_nearly_the_same_answer(pooled)
     with torch.no_grad():
         logits = model(x)
     assert torch.allclose(logits[0], logits[1], atol=1e-5)
+
+
+@pytest.mark.parametrize("layer, depth, channels", [("pool1", 1, 2), ("conv1", 2, 16)])
+def test_each_spike_of_a_layer_is_counted_once_in_its_bin(samples, layer, depth, channels):
+    """A layer's spikes, step by step, land in the bin of the input step they answer."""
+    window_ms, bins = 30, 10
+    windows = pooling_ceiling.Windows.from_layer_spikes(samples, window_ms, bins, layer)
+    counts = np.expm1(windows.tensor([1, 2]).numpy()).round().astype(np.int64)
+    model = load_model(DEFINITION, weights=shipped_weights(window_ms)).module
+    names = [name for name, _ in model.named_children()]
+    prefix = torch.nn.Sequential(*list(model.children())[:names.index(f"{layer}_lif") + 1])
+    assert sum(isinstance(m, CubaLIF) for m in prefix) == depth
+    n_drain = count_spiking_layers(model)
+    with torch.no_grad():
+        spikes = prefix(batch_input(samples, np.array([1, 2]), window_ms, n_drain)).numpy()
+    assert windows.channels == channels and counts.shape[1] == channels
+    per_step = spikes.sum(axis=(2, 3, 4))  # [steps, samples]
+    expected = np.zeros((2, bins), np.int64)
+    for s in range(spikes.shape[0]):
+        expected[:, min(max(s - depth, 0) * bins // window_ms, bins - 1)] += per_step[s].astype(np.int64)
+    assert expected.sum() > 0 and np.array_equal(counts.sum(axis=(1, 3, 4)), expected)
