@@ -49,8 +49,8 @@ from torch import nn
 
 from snncompiler.dodging.dataset import SAMPLE_MS, TRAIN_SET, SampleSet, load_set
 from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
-from snncompiler.frontends.model_files import load_model
 from snncompiler.dodging.train import batch_input, count_spiking_layers
+from snncompiler.frontends.model_files import load_model
 
 POOL = 4
 N_VALIDATION = 400
@@ -65,7 +65,7 @@ MIRROR_SYMMETRIC = ("pooled", "full", "pool1")
 
 
 class Windows:
-    """The windows of a set as flat voxel indices into ``[2, bins, H, W]`` per sample (sample
+    """The windows of a set as flat voxel indices into ``[channels, bins, H, W]`` per sample (sample
     ``i``'s are ``voxel[ptr[i]:ptr[i + 1]]``), made dense batch by batch (:meth:`tensor`) so
     that 128 x 128 inputs need not all sit in memory. Built from the events
     (:meth:`from_events`) or from the spikes of one of DodgeNet's layers (:meth:`from_layer_spikes`)."""
@@ -102,8 +102,7 @@ class Windows:
         ``s - k`` (one step of delay per layer), so its step ``s`` goes to bin
         ``min(max(s - k, 0) bins // W, bins - 1)``."""
         model = load_model(DEFINITION, weights=shipped_weights(window_ms)).module
-        names = [name for name, _ in model.named_children()]
-        prefix = nn.Sequential(*[m for _, m in model.named_children()][:names.index(f"{layer}_lif") + 1])
+        prefix = layer_prefix(model, layer)
         depth = count_spiking_layers(prefix)
         n_drain = count_spiking_layers(model)
         steps = window_ms + n_drain
@@ -115,7 +114,7 @@ class Windows:
                 spikes = prefix(batch_input(samples, idx, window_ms, n_drain))  # [S, B, C, H, W]
                 shape = spikes.shape[2:]
                 s, b, c, y, x = (t.numpy() for t in torch.nonzero(spikes, as_tuple=True))
-                order = np.lexsort((s, b))
+                order = np.argsort(b, kind="stable")  # grouped by sample, as ``ptr`` reads them
                 s, b, c, y, x = s[order], b[order], c[order], y[order], x[order]
                 voxels.append(((c * bins + step_bin[s]) * shape[1] + y) * shape[2] + x)
                 counts.append(np.bincount(b, minlength=len(idx)))
@@ -135,6 +134,12 @@ class Windows:
         return torch.from_numpy(np.log1p(counts.astype(np.float32)))
 
 
+def layer_prefix(model: nn.Module, layer: str) -> nn.Sequential:
+    """DodgeNet's children up to and including ``layer``'s neuron (``<layer>_lif``)."""
+    names = [name for name, _ in model.named_children()]
+    return nn.Sequential(*list(model.children())[:names.index(f"{layer}_lif") + 1])
+
+
 def load_windows(samples: SampleSet, window_ms: int, bins: int, source: str) -> Windows:
     """The windows of ``samples`` as the classifier reads them from ``source`` (``--input``)."""
     if source in SPIKING_LAYERS:
@@ -143,7 +148,7 @@ def load_windows(samples: SampleSet, window_ms: int, bins: int, source: str) -> 
 
 
 class Classifier(nn.Module):
-    """Time bins and polarities as the channels of 2-D convolutions: the learnt first layer
+    """Time bins and input channels as the channels of 2-D convolutions: the learnt first layer
     (``full``: 4 x 4 pixels, stride 4; ``pooled``: 1 x 1) to 32 channels, then the trunk."""
 
     def __init__(self, pooled: bool, bins: int, channels: int = 2):

@@ -78,8 +78,7 @@ def test_each_spike_of_a_layer_is_counted_once_in_its_bin(samples, layer, depth,
     windows = pooling_ceiling.Windows.from_layer_spikes(samples, window_ms, bins, layer)
     counts = np.expm1(windows.tensor([1, 2]).numpy()).round().astype(np.int64)
     model = load_model(DEFINITION, weights=shipped_weights(window_ms)).module
-    names = [name for name, _ in model.named_children()]
-    prefix = torch.nn.Sequential(*list(model.children())[:names.index(f"{layer}_lif") + 1])
+    prefix = pooling_ceiling.layer_prefix(model, layer)
     assert sum(isinstance(m, CubaLIF) for m in prefix) == depth
     n_drain = count_spiking_layers(model)
     with torch.no_grad():
