@@ -48,6 +48,23 @@ def test_chip_counts_equal_the_quantized_graph_on_the_same_windows(compiled):
     assert result.chip_success == pytest.approx(float((decided == labels).mean()))
 
 
+def test_a_longer_drain_is_run_on_chip_and_in_float_alike(compiled):
+    program, model = compiled.program, compiled.model
+    samples = synthesize_set("ball_indoor_normal", 3, seed=5)
+    short = evaluate_set(program, model, samples, 30, use_kep=False)
+    long = evaluate_set(program, model, samples, 30, use_kep=False, drain_steps=25)
+    raster = np.stack([window_spikes(samples, i, 30) for i in range(3)], axis=1).astype(np.int64)
+    run = simulate_quantized(compiled.build.qgraph, program.target, with_drain(raster, 25))
+    assert np.array_equal(long.chip_counts, run.output_counts())
+    assert (short.drain_steps, long.drain_steps) == (7, 25)
+    assert np.all(long.chip_counts >= short.chip_counts) and long.chip_counts.sum() > short.chip_counts.sum()
+    from snncompiler.dodging.train import accuracy, output_counts
+    windows = window_set(samples, 30, False)
+    float_long = output_counts(model, windows, 30, n_drain=25)
+    assert np.all(float_long >= output_counts(model, windows, 30))
+    assert long.float_success == accuracy(float_long, samples.labels)
+
+
 def test_window_addresses_are_the_binned_spikes():
     samples = synthesize_set("human_indoor_normal", 2, seed=2)
     step, address = window_addresses(samples, 1, 50)
@@ -75,6 +92,16 @@ def test_eval_command_writes_table_plot_and_json(weights, tmp_path, capsys):
     assert len(rows) == 1 and rows[0]["kep"] is True and rows[0]["n_samples"] == 2
     assert (tmp_path / "ev" / "eval.png").stat().st_size > 1000
     assert "| ball_indoor_normal | 30 | yes | 2 |" in capsys.readouterr().out
+    assert rows[0]["drain_steps"] == 7
+
+
+def test_eval_drain_steps_option_compiles_its_own_build(weights, tmp_path):
+    code = main(["eval", "--synth", "2", "--sets", "ball_indoor_normal", "--windows", "30",
+                 "--kep", "off", "--no-float", "--drain-steps", "20", "--weights", str(weights),
+                 "-o", str(tmp_path / "ev")])
+    assert code == 0
+    assert json.loads((tmp_path / "ev" / "eval.json").read_text())[0]["drain_steps"] == 20
+    assert (tmp_path / "ev" / "build-dodgenet-drain20").is_dir()
 
 
 def test_a_set_cut_into_chunks_scores_as_the_whole_set(weights, compiled, monkeypatch):

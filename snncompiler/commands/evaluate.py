@@ -7,13 +7,14 @@ import json
 import sys
 from pathlib import Path
 
-from snncompiler.commands import SEED, add_format_option, count, print_json
+from snncompiler.commands import SEED, add_format_option, bounded, count, print_json
 from snncompiler.dodging.dataset import SET_NAMES, TRAIN_SET, load_set, synthesize_set
 from snncompiler.dodging.evaluate import (CHUNK_SAMPLES, EvalTask, compile_dodgenet,
                                           evaluate_tasks, shipped_weights, window_set)
 from snncompiler.dodging.shortcut import fit_position_classifier
 from snncompiler.errors import ConfigError
 from snncompiler.dodging.figures import plot_results, result_table
+from snncompiler.recipe import MAX_STEPS
 from snncompiler.safe_files import check_output_dir
 
 
@@ -32,6 +33,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--n", type=count(100_000), help="use the first N samples of each set")
     parser.add_argument("--windows", nargs="+", type=count(10_000), default=[30, 50, 100], help="windows W in ms")
     parser.add_argument("--kep", choices=("both", "on", "off"), default="both")
+    parser.add_argument("--drain-steps", type=bounded(int, 0, MAX_STEPS), metavar="N",
+                        help="steps run after each window before the outputs are read (default: "
+                             "one per layer, 7 for DodgeNet); a longer drain lets late evidence "
+                             "reach the outputs and delays the decision by N ms")
     parser.add_argument("--weights", help="trained weights (default: models/dodgenet_w<W>.pt, "
                                           "else models/dodgenet.pt)")
     parser.add_argument("--target", default="kapoho-bay")
@@ -62,9 +67,11 @@ def run(args: argparse.Namespace) -> int:
     for window in args.windows:
         shortcut = fit_position_classifier(window_set(train, window, False))
         weights = Path(args.weights) if args.weights else shipped_weights(window)
-        build_dir = out / f"build-{weights.stem}"
+        drain = "" if args.drain_steps is None else f"-drain{args.drain_steps}"
+        build_dir = out / f"build-{weights.stem}{drain}"
         if build_dir not in compiled:
-            compiled[build_dir] = compile_dodgenet(weights, args.target, build_dir, progress)
+            compiled[build_dir] = compile_dodgenet(weights, args.target, build_dir, progress,
+                                                   args.drain_steps)
         tasks += [EvalTask(build_dir, weights, name, window, kep, not args.no_float, data, args.n,
                            args.synth or args.n or 40, args.seed, shortcut)
                   for name in args.sets for kep in kep_modes]

@@ -71,6 +71,8 @@ class SetResult:
     chip_counts: np.ndarray
     position_only_success: float | None = None
     """Accuracy of the position-only classifier on the raw windows (None: not checked)."""
+    drain_steps: int | None = None
+    """Steps run after each window before the output counts are read (None: not recorded)."""
 
     def as_dict(self) -> dict:
         data = {k: v for k, v in self.__dict__.items() if k != "chip_counts"}
@@ -163,11 +165,11 @@ def evaluate_set(program: ReferenceProgram, model: nn.Module | None, samples: Sa
             raise ConfigError(f"the float model has {count_spiking_layers(model)} spiking layers, "
                               f"the build {n_layers}",
                               ["give the weights the build was compiled from"])
-        float_decision = decide(output_counts(model, windowed, window_ms))
+        float_decision = decide(output_counts(model, windowed, window_ms, n_drain=n_drain))
         float_success = float((float_decision == labels).mean())
         agreement = float((float_decision == chip_decision).mean())
     return SetResult(set_name=samples.name, window_ms=int(window_ms), kep=use_kep,
-                     n_samples=len(samples), chip_success=float((chip_decision == labels).mean()),
+                     n_samples=len(samples), drain_steps=n_drain, chip_success=float((chip_decision == labels).mean()),
                      float_success=float_success, chip_float_agreement=agreement,
                      mean_events_raw=float(raw.n_events().mean()),
                      mean_events_used=float(windowed.n_events().mean()),
@@ -208,14 +210,16 @@ class CompiledNetwork:
 
 
 def compile_dodgenet(weights: Path, target: str, output: Path,
-                     progress=lambda message: None) -> CompiledNetwork:
-    """Compile DodgeNet with ``weights`` for ``target`` into ``output`` and load it back."""
+                     progress=lambda message: None, drain_steps: int | None = None) -> CompiledNetwork:
+    """Compile DodgeNet with ``weights`` for ``target`` into ``output`` and load it back;
+    its recipe asks for ``drain_steps`` after each window (None: one per layer)."""
     if not weights.is_file():
         raise ConfigError(f"no trained weights at {weights}",
                           ["train them with `snnc train` or pass --weights"])
     from snncompiler.pipeline import compile_recipe
     recipe = resolve_recipe(None, {"model": str(DEFINITION), "weights": str(weights),
-                                   "target": target, "output": str(output)})
+                                   "target": target, "output": str(output),
+                                   "time.drain_steps": drain_steps})
     outcome = compile_recipe(recipe, progress=progress)
     build = load(outcome.build_dir)
     return CompiledNetwork(build, load_program(build.tables, build.target), outcome.loaded.module)

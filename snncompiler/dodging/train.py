@@ -108,10 +108,12 @@ def batch_input(samples: SampleSet, indices: np.ndarray, window_ms: float, n_dra
 
 
 def output_counts(model: nn.Module, samples: SampleSet, window_ms: float, batch: int = 32,
-                  indices: np.ndarray | None = None, encoding: str = "events") -> np.ndarray:
-    """Output spike counts ``[n, 2]`` (int64) of the float model, no gradient."""
+                  indices: np.ndarray | None = None, encoding: str = "events",
+                  n_drain: int | None = None) -> np.ndarray:
+    """Output spike counts ``[n, 2]`` (int64) of the float model over each window and
+    ``n_drain`` steps after it (None: one per spiking layer), no gradient."""
     indices = np.arange(len(samples)) if indices is None else np.asarray(indices)
-    n_drain = count_spiking_layers(model)
+    n_drain = count_spiking_layers(model) if n_drain is None else n_drain
     counts = []
     model.eval()
     with torch.no_grad():
