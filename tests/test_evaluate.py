@@ -93,6 +93,7 @@ def test_eval_command_writes_table_plot_and_json(weights, tmp_path, capsys):
     assert (tmp_path / "ev" / "eval.png").stat().st_size > 1000
     assert "| ball_indoor_normal | 30 | yes | 2 |" in capsys.readouterr().out
     assert rows[0]["drain_steps"] == 7
+    assert "Outputs read 7 steps after each window" in (tmp_path / "ev" / "eval.md").read_text()
 
 
 def test_eval_drain_steps_option_compiles_its_own_build(weights, tmp_path):

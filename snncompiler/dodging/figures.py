@@ -46,6 +46,11 @@ def result_table(results: Sequence[SetResult]) -> str:
                      f"{r.mean_events_raw:.0f} | {r.mean_events_used:.0f} | {100 * kept:.1f} | "
                      f"{r.energy_uj:.1f} | {_position(r.position_only_success)} | {_pct(published)} |")
     lines.append("")
+    drains = sorted({r.drain_steps for r in results if r.drain_steps is not None})
+    if drains:
+        lines.append(f"Outputs read {' / '.join(map(str, drains))} steps after each window "
+                     "(the default is one per layer).")
+        lines.append("")
     leaks = sorted({(r.set_name, r.window_ms) for r in results
                     if r.position_only_success is not None and r.position_only_success > LEAK_LIMIT})
     if leaks:
