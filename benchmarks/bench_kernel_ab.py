@@ -75,17 +75,22 @@ def main() -> None:
     args = parser.parse_args()
     target = load_target("kapoho-bay")
     qgraph, input_shape = bench.benchmark_network(target)
-    program = load_program(build_tables(qgraph, place(partition(qgraph, target), target), target),
-                           target)
+    tables = build_tables(qgraph, place(partition(qgraph, target), target), target)
+    program = load_program(tables, target)
     rng = np.random.default_rng(0)
     inputs = [bench.clustered_events(rng, input_shape, len(qgraph.layers)) for _ in range(args.runs)]
     addresses = [bench._addresses(x, input_shape) for x in inputs]
     steps = inputs[0].shape[0]
     with tempfile.TemporaryDirectory() as tmp:
         kernels = {"baseline": baseline_kernel(args.baseline, Path(tmp)), "current": reference_kernel}
+        # A kernel from before joined routes (reference_flat._join_routes) runs the same
+        # tables without them: the same results, so the ratio includes what joining saves.
+        joins = "part_ptr" in Path(kernels["baseline"].__file__).read_text()
+        programs = {"baseline": program if joins else load_program(tables, target, join_routes=False),
+                    "current": program}
         same = True
         for a in addresses:  # JIT compilation, warm caches, and the bit-exact check
-            base, current = (run_with(k, program, steps, a)[0] for k in kernels.values())
+            base, current = (run_with(k, programs[n], steps, a)[0] for n, k in kernels.items())
             same &= base.counters == current.counters and all(
                 np.array_equal(base.spikes[n], current.spikes[n]) for n in base.spikes)
         busy = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if args.loaded else None
@@ -94,7 +99,7 @@ def main() -> None:
             for _ in range(args.rounds):
                 for a in addresses:
                     for name, kernel in kernels.items():
-                        seconds[name].append(run_with(kernel, program, steps, a)[1])
+                        seconds[name].append(run_with(kernel, programs[name], steps, a)[1])
         finally:
             if busy is not None:
                 busy.kill()

@@ -390,8 +390,58 @@ def _rebuild_and_compare(seed: int, tmp_path) -> int:
             np.testing.assert_array_equal(got_target, want_target)
             np.testing.assert_array_equal(got_value, np.asarray(want_value, np.int64))
         axon += ax.n_axons
-    assert axon == table.shape[0]
+    # Past the tables' axons come only joined ones (test_joined_routes_add_what_their_axons_did).
+    n_parts = np.diff(net.part_ptr.astype(np.int64))
+    assert n_parts.size == table.shape[0] and not n_parts[:axon].any() and np.all(n_parts[axon:] > 1)
     return n_multi
+
+
+def _joined_and_unjoined(tables, target):
+    return load_program(tables, target), load_program(tables, target, join_routes=False)
+
+
+def test_joined_routes_add_what_their_axons_did(dodgenet, kapoho, tmp_path):
+    """A joined axon (reference_flat._join_routes) stands for a compartment's output axons
+    in route order: its parts are their targets and list lengths, its values theirs one after
+    the other, each part's core its target's. And a run gives the same spikes, counters and
+    work per core and step with and without joining, on DodgeNet (whose fc1 input joins)
+    and on seeded random networks (which mostly do not)."""
+    from snncompiler.passes.partition import partition
+    from snncompiler.passes.place import place
+    from snncompiler.passes.tables_build import build_tables
+    qgraph, x = dodgenet_case(dodgenet, kapoho)
+    cases = [(build_tables(qgraph, place(partition(qgraph, kapoho), kapoho), kapoho), kapoho, x)]
+    for seed in (200, 203):
+        (tmp_path / str(seed)).mkdir()
+        rng, target, q, tables = seeded_tables_case(seed, tmp_path / str(seed))
+        counts = rng.integers(0, 2, (12, 1, int(np.prod(q.input_shape))))
+        cases.append((tables, target, with_drain(counts, len(q.layers) + 2)))
+    n_joined = []
+    for tables, target, inputs in cases:
+        joined, plain = _joined_and_unjoined(tables, target)
+        j, u = joined.net, plain.net
+        jt, ut = j.axon_table.astype(np.int64), u.axon_table.astype(np.int64)
+        n_axons = ut.shape[0]
+        n_joined.append(jt.shape[0] - n_axons)
+        for c in range(j.out_ptr.size - 1):
+            mine = j.out_axon[j.out_ptr[c]:j.out_ptr[c + 1]]
+            theirs = u.out_axon[u.out_ptr[c]:u.out_ptr[c + 1]]
+            if mine.size and mine[0] >= n_axons:
+                lo, hi = j.part_ptr[mine[0]], j.part_ptr[mine[0] + 1]
+                assert mine.size == 1 and hi - lo == theirs.size > 1
+                np.testing.assert_array_equal(j.part_target[lo:hi], ut[theirs, AXON_TARGET])
+                np.testing.assert_array_equal(j.part_size[lo:hi], ut[theirs, AXON_SYN_HI] - ut[theirs, AXON_SYN_LO])
+                np.testing.assert_array_equal(j.part_core[lo:hi], u.comp_core[ut[theirs, AXON_TARGET]])
+                values = np.concatenate([u.syn_weight[ut[a, AXON_SYN_LO]:ut[a, AXON_SYN_HI]] for a in theirs])
+                row = jt[mine[0]]
+                np.testing.assert_array_equal(j.syn_weight[row[AXON_SYN_LO]:row[AXON_SYN_HI]], values)
+                assert set(ut[theirs, AXON_SHIFT]) == {row[AXON_SHIFT]}
+            else:
+                np.testing.assert_array_equal(mine, theirs)
+        a, b = simulate_tables(joined, inputs), simulate_tables(plain, inputs)
+        assert a.counters == b.counters and np.array_equal(a.core_work, b.core_work)
+        assert all(np.array_equal(a.spikes[k], b.spikes[k]) for k in a.spikes)
+    assert n_joined[0] == 2048  # one per neuron of the third pool, which feeds fc1's 10 cores
 
 
 @pytest.mark.slow

@@ -134,8 +134,9 @@ def _invert(layer_compartments: tuple[np.ndarray, ...], n_compartments: int,
     return layer, neuron
 
 
-def load_program(tables: Tables, target: Target) -> ReferenceProgram:
-    """Flatten ``tables`` for execution on ``target``'s registers and mesh (module docstring).
+def load_program(tables: Tables, target: Target, join_routes: bool = True) -> ReferenceProgram:
+    """Flatten ``tables`` for execution on ``target``'s registers and mesh (module docstring;
+    ``join_routes``: :func:`~snncompiler.sim.reference_flat.flatten`'s).
 
     Raises
     ------
@@ -147,7 +148,8 @@ def load_program(tables: Tables, target: Target) -> ReferenceProgram:
     axon_offset = offsets([c.input_axons.n_axons for c in tables.cores])
     layer_compartments = _layer_compartments(tables, comp_offset)
     compartment_layer, compartment_neuron = _invert(layer_compartments, int(comp_offset[-1]), tables)
-    net = flatten(tables, target, comp_offset, axon_offset, compartment_layer, compartment_neuron)
+    net = flatten(tables, target, comp_offset, axon_offset, compartment_layer, compartment_neuron,
+                  join_routes)
     em = tables.event_map
     event_routes = None if em is None else _source_routes(
         tables, axon_offset, Routes(em.offsets, em.chip, em.core, em.axon), "event map")

@@ -10,7 +10,9 @@ negative exponents: :func:`snncompiler.quant.synaptic_weight`), divided by the l
 of two common to their list and stored in the narrowest integer type that holds them (int8
 for DodgeNet). Each axon's entries are packed into one 32-byte row of ``axon_table``
 (columns ``AXON_*``), its list into runs of consecutive targets (:func:`_axon_arrays`).
-Profiles become constants of *segments*, runs of compartments within a kernel block that
+The output axons of a compartment that are one run each become one *joined* axon, so that
+its spike is one message (:func:`_join_routes`); joined axons are numbered after the
+tables' axons. Profiles become constants of *segments*, runs of compartments within a kernel block that
 share them (:mod:`snncompiler.quant`, :func:`_segments`). The kernel is memory-bound, so
 every array is as narrow as its values allow.
 """
@@ -42,10 +44,12 @@ from snncompiler.target import Target
 #: north-south hops), its refractory delay (the type of the kernel's refractory counts),
 #: whether it is always active, its core and flat neuron index (``comp_neuron``: the
 #: layers' neurons numbered one after the other, -1 for a compartment no neuron names). Its
-#: other constants are per *segment* (:func:`_segments`).
+#: other constants are per *segment* (:func:`_segments`). A *joined* axon's parts are
+#: ``part_*[part_ptr[a]:part_ptr[a + 1]]`` (:func:`_join_routes`; empty for the others).
 FlatNetwork = namedtuple("FlatNetwork", (
     "axon_table", "run", "syn_weight", "out_ptr", "out_axon", "spike_cost",
-    "refract", "always_active", "comp_core", "comp_neuron", "segment", "block_segments"))
+    "refract", "always_active", "comp_core", "comp_neuron", "segment", "block_segments",
+    "part_ptr", "part_target", "part_size", "part_core"))
 
 
 def offsets(sizes: list[int]) -> np.ndarray:
@@ -203,6 +207,68 @@ def _axon_arrays(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
             "syn_weight": _narrow(weight >> shift[owner])}
 
 
+def _join_routes(axons: dict[str, np.ndarray], routes: dict[str, np.ndarray],
+                 comp_core: np.ndarray, enabled: bool = True) -> dict[str, np.ndarray]:
+    r"""One message per spike where a compartment's output axons can be *joined*.
+
+    A compartment whose output axons (two or more) each have a list of one run, all with the
+    same shift, gets one joined axon instead: a new row of ``axon_table`` whose values are
+    theirs one after the other (a copy at the end of ``syn_weight``) and whose *parts* are
+    their runs, part ``i`` adding ``part_size[i]`` values to the compartments from
+    ``part_target[i]`` on, in core ``part_core[i]``. A layer split over several cores is so:
+    a spike into DodgeNet's fc1, spread over 10 cores, reads one row and one stretch of 512
+    values instead of 10 rows and 10 stretches scattered over the cores' memories, and makes
+    the same additions (an integer sum does not depend on its order). What a spike costs on
+    the chip is unchanged: its messages and hops come from the original routes
+    (``spike_cost``), its synaptic operations are counted per part's core.
+    """
+    table, weight = axons["axon_table"].astype(np.int64), axons["syn_weight"]
+    out_ptr, out_axon = routes["out_ptr"].astype(np.int64), routes["out_axon"].astype(np.int64)
+    n_axons, n_comp = table.shape[0], out_ptr.size - 1
+    n_out = np.diff(out_ptr)
+    owner = np.repeat(np.arange(n_comp), n_out)
+    row = table[out_axon]
+    length = row[:, AXON_SYN_HI] - row[:, AXON_SYN_LO]
+    single = (row[:, AXON_RUN_LO] >= row[:, AXON_RUN_HI]) & (length > 0)
+    shift_min = np.full(n_comp, np.iinfo(np.int64).max)
+    shift_max = np.full(n_comp, -1)
+    np.minimum.at(shift_min, owner, row[:, AXON_SHIFT])
+    np.maximum.at(shift_max, owner, row[:, AXON_SHIFT])
+    joined = (enabled & (n_out > 1) & (shift_min == shift_max)
+              & (np.bincount(owner, weights=~single, minlength=n_comp) == 0))
+    mine = joined[owner]  # the route entries that a joined axon replaces, in route order
+    comp = np.flatnonzero(joined)
+    n_new = comp.size
+    total = np.bincount(owner[mine], weights=length[mine], minlength=n_comp)[comp].astype(np.int64)
+    lo = weight.size + offsets(total.tolist())[:-1]
+    new = np.zeros((n_new, table.shape[1]), np.int64)
+    new[:, AXON_SYN_LO], new[:, AXON_SYN_HI], new[:, AXON_FIRST_HI] = lo, lo + total, lo + total
+    first = out_ptr[comp]  # each joined compartment's first route entry
+    new[:, AXON_TARGET] = new[:, AXON_BASE] = row[first, AXON_TARGET]
+    new[:, AXON_SHIFT] = row[first, AXON_SHIFT]
+    starts, sizes = row[mine, AXON_SYN_LO], length[mine]
+    copy = np.repeat(starts - offsets(sizes.tolist())[:-1], sizes) + np.arange(int(sizes.sum()))
+    # Routes: a joined compartment's entries become its one joined axon.
+    per_comp = np.where(joined, 1, n_out)
+    new_ptr = offsets(per_comp.tolist())
+    new_axon = np.empty(int(new_ptr[-1]), np.int64)
+    kept = ~mine
+    kept_owner = owner[kept]
+    rank = np.arange(kept_owner.size) - np.searchsorted(kept_owner, kept_owner)
+    new_axon[new_ptr[kept_owner] + rank] = out_axon[kept]
+    new_axon[new_ptr[comp]] = n_axons + np.arange(n_new)
+    n_parts = np.zeros(n_axons + n_new, np.int64)
+    n_parts[n_axons:] = n_out[comp]
+    targets = row[mine, AXON_TARGET]
+    return {"axon_table": _narrow(np.concatenate([table, new])), "run": axons["run"],
+            "syn_weight": _narrow(np.concatenate([weight.astype(np.int64),
+                                                  weight[copy].astype(np.int64)])),
+            "out_ptr": _narrow(new_ptr), "out_axon": _narrow(new_axon),
+            "spike_cost": routes["spike_cost"], "part_ptr": _narrow(offsets(n_parts.tolist())),
+            "part_target": _narrow(targets), "part_size": _narrow(sizes),
+            "part_core": _narrow(comp_core[targets])}
+
+
 def _segments(constants: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """``segment`` (columns ``SEG_*``) and ``block_segments``: each kernel block cut into runs
     of consecutive compartments that share every constant and the core; the segments of
@@ -263,16 +329,20 @@ def _neuron_index(compartment_layer: np.ndarray, compartment_neuron: np.ndarray,
 
 
 def flatten(tables: Tables, target: Target, comp_offset: np.ndarray, axon_offset: np.ndarray,
-            compartment_layer: np.ndarray, compartment_neuron: np.ndarray) -> FlatNetwork:
-    """The kernel's arrays for ``tables`` (module docstring; raises ArtifactError)."""
+            compartment_layer: np.ndarray, compartment_neuron: np.ndarray,
+            join_routes: bool = True) -> FlatNetwork:
+    """The kernel's arrays for ``tables`` (module docstring; raises ArtifactError);
+    ``join_routes=False`` keeps every route as it is (:func:`_join_routes`: the same results,
+    more messages), for comparing the two."""
     _check_int32_state(tables, target)
     arrays = _synapse_arrays(tables, comp_offset)
     constants = _compartment_arrays(tables, target)
     segments = _segments(constants)
     constants["comp_neuron"] = _neuron_index(compartment_layer, compartment_neuron,
                                              [layer.n_neurons for layer in tables.layers])
-    return FlatNetwork(**_axon_arrays(arrays),
-                       **_output_routes(tables, target, axon_offset),
+    return FlatNetwork(**_join_routes(_axon_arrays(arrays),
+                                      _output_routes(tables, target, axon_offset),
+                                      constants["comp_core"], join_routes),
                        **{k: _narrow(constants[k]) for k in ("refract", "always_active", "comp_core",
                                                           "comp_neuron")},
                        **segments)

@@ -17,7 +17,11 @@ At each step ``t``:
    no per-synapse bookkeeping. A run of at most ``SHORT_RUN`` compartments (nearly all of
    DodgeNet's) reaches at most three blocks, and sets their words without a branch
    (:func:`_short_run_blocks`): the branches of a loop over a varying number of blocks were
-   mispredicted often enough to cost 5% of an inference.
+   mispredicted often enough to cost 5% of an inference. A *joined* axon (one message for
+   a compartment whose output axons were each one run: a layer split over cores,
+   ``reference_flat._join_routes``) adds its values, stored in a row, as its *parts* in
+   turn, each counted on its own core: DodgeNet's fc1 input is one message of 512 values
+   per spike instead of 10 of about 51 (28% less CPU per inference, ``bench_kernel_ab.py``).
 3. **Advance** (:func:`advance_blocks`): the pending blocks, in increasing order (the memory
    streams stay sequential), are cleared from the bitmap and advanced whole: each of their
    compartments goes through :func:`advance` (the arithmetic of
@@ -134,14 +138,25 @@ def deliver(n_messages, message_axon, message_count, net, q, hit, pending, core_
 
     All work happens in this one loop over local arrays: a numba call taking arrays, or a
     view, costs reference counting per message (:func:`_add_run` is inlined). An axon's
-    row holds its first run, so a one-run list (most) costs one row read before its values.
+    row holds its first run, so a one-run list (most) costs one row read before its values;
+    a joined axon's parts (``net.part_*``) follow one another in its values.
     """
     table, run, syn_weight, comp_core = net.axon_table, net.run, net.syn_weight, net.comp_core
+    part_ptr, part_target, part_size, part_core = (net.part_ptr, net.part_target, net.part_size,
+                                                   net.part_core)
     for m in range(n_messages):
         axon, k = message_axon[m], message_count[m]
         syn_lo, target = table[axon, AXON_SYN_LO], table[axon, AXON_TARGET]
-        core_step[comp_core[target], 0] += k * (table[axon, AXON_SYN_HI] - syn_lo)
         scale = k << table[axon, AXON_SHIFT]
+        if part_ptr[axon] < part_ptr[axon + 1]:  # a joined axon: its parts, values in a row
+            first_w = np.uint64(syn_lo)
+            for p in range(part_ptr[axon], part_ptr[axon + 1]):
+                size = np.uint64(part_size[p])
+                core_step[part_core[p], 0] += k * np.int64(size)
+                _add_run(q, hit, pending, syn_weight, scale, np.uint64(part_target[p]), first_w, size)
+                first_w += size
+            continue
+        core_step[comp_core[target], 0] += k * (table[axon, AXON_SYN_HI] - syn_lo)
         _add_run(q, hit, pending, syn_weight, scale, np.uint64(target), np.uint64(syn_lo),
                  np.uint64(table[axon, AXON_FIRST_HI] - syn_lo))
         base = table[axon, AXON_BASE]
