@@ -261,8 +261,7 @@ def _join_routes(axons: dict[str, np.ndarray], routes: dict[str, np.ndarray],
     n_parts[n_axons:] = n_out[comp]
     targets = row[mine, AXON_TARGET]
     return {"axon_table": _narrow(np.concatenate([table, new])), "run": axons["run"],
-            "syn_weight": _narrow(np.concatenate([weight.astype(np.int64),
-                                                  weight[copy].astype(np.int64)])),
+            "syn_weight": np.concatenate([weight, weight[copy]]),  # already narrow
             "out_ptr": _narrow(new_ptr), "out_axon": _narrow(new_axon),
             "spike_cost": routes["spike_cost"], "part_ptr": _narrow(offsets(n_parts.tolist())),
             "part_target": _narrow(targets), "part_size": _narrow(sizes),
