@@ -396,10 +396,6 @@ def _rebuild_and_compare(seed: int, tmp_path) -> int:
     return n_multi
 
 
-def _joined_and_unjoined(tables, target):
-    return load_program(tables, target), load_program(tables, target, join_routes=False)
-
-
 def test_joined_routes_add_what_their_axons_did(dodgenet, kapoho, tmp_path):
     """A joined axon (reference_flat._join_routes) stands for a compartment's output axons
     in route order: its parts are their targets and list lengths, its values theirs one after
@@ -418,7 +414,7 @@ def test_joined_routes_add_what_their_axons_did(dodgenet, kapoho, tmp_path):
         cases.append((tables, target, with_drain(counts, len(q.layers) + 2)))
     n_joined = []
     for tables, target, inputs in cases:
-        joined, plain = _joined_and_unjoined(tables, target)
+        joined, plain = load_program(tables, target), load_program(tables, target, join_routes=False)
         j, u = joined.net, plain.net
         jt, ut = j.axon_table.astype(np.int64), u.axon_table.astype(np.int64)
         n_axons = ut.shape[0]

@@ -169,7 +169,8 @@ def evaluate_set(program: ReferenceProgram, model: nn.Module | None, samples: Sa
         float_success = float((float_decision == labels).mean())
         agreement = float((float_decision == chip_decision).mean())
     return SetResult(set_name=samples.name, window_ms=int(window_ms), kep=use_kep,
-                     n_samples=len(samples), drain_steps=n_drain, chip_success=float((chip_decision == labels).mean()),
+                     n_samples=len(samples), drain_steps=n_drain,
+                     chip_success=float((chip_decision == labels).mean()),
                      float_success=float_success, chip_float_agreement=agreement,
                      mean_events_raw=float(raw.n_events().mean()),
                      mean_events_used=float(windowed.n_events().mean()),

@@ -12,9 +12,9 @@ for DodgeNet). Each axon's entries are packed into one 32-byte row of ``axon_tab
 (columns ``AXON_*``), its list into runs of consecutive targets (:func:`_axon_arrays`).
 The output axons of a compartment that are one run each become one *joined* axon, so that
 its spike is one message (:func:`_join_routes`); joined axons are numbered after the
-tables' axons. Profiles become constants of *segments*, runs of compartments within a kernel block that
-share them (:mod:`snncompiler.quant`, :func:`_segments`). The kernel is memory-bound, so
-every array is as narrow as its values allow.
+tables' axons. Profiles become constants of *segments*, runs of compartments within a
+kernel block that share them (:mod:`snncompiler.quant`, :func:`_segments`). The kernel is
+memory-bound, so every array is as narrow as its values allow.
 """
 
 from __future__ import annotations
@@ -248,15 +248,13 @@ def _join_routes(axons: dict[str, np.ndarray], routes: dict[str, np.ndarray],
     new[:, AXON_SHIFT] = row[first, AXON_SHIFT]
     starts, sizes = row[mine, AXON_SYN_LO], length[mine]
     copy = np.repeat(starts - offsets(sizes.tolist())[:-1], sizes) + np.arange(int(sizes.sum()))
-    # Routes: a joined compartment's entries become its one joined axon.
-    per_comp = np.where(joined, 1, n_out)
-    new_ptr = offsets(per_comp.tolist())
-    new_axon = np.empty(int(new_ptr[-1]), np.int64)
-    kept = ~mine
-    kept_owner = owner[kept]
-    rank = np.arange(kept_owner.size) - np.searchsorted(kept_owner, kept_owner)
-    new_axon[new_ptr[kept_owner] + rank] = out_axon[kept]
-    new_axon[new_ptr[comp]] = n_axons + np.arange(n_new)
+    # Routes: a joined compartment's entries become its one joined axon, in its first's place.
+    new_axon = out_axon.copy()
+    new_axon[first] = n_axons + np.arange(n_new)
+    keep = ~mine
+    keep[first] = True
+    new_axon = new_axon[keep]
+    new_ptr = offsets(np.where(joined, 1, n_out).tolist())
     n_parts = np.zeros(n_axons + n_new, np.int64)
     n_parts[n_axons:] = n_out[comp]
     targets = row[mine, AXON_TARGET]
