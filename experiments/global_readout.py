@@ -52,11 +52,15 @@ def layer_totals(model: nn.Module, samples: SampleSet, window_ms: int,
     summed over time and positions: ``{name: [n_samples, channels]}`` (int64), in layer order."""
     names = [name for name, module in model.named_children() if isinstance(module, CubaLIF)]
     parts: dict[str, list[np.ndarray]] = {name: [] for name in names}
-    hooks = [getattr(model, name).register_forward_hook(
-        lambda module, inputs, spikes, name=name: parts[name].append(
-            spikes.sum(0).flatten(2).sum(2).round().long().numpy() if spikes.dim() > 3
-            else spikes.sum(0).round().long().numpy()))
-        for name in names]
+
+    def record(name: str):
+        def hook(module, inputs, spikes: torch.Tensor) -> None:  # [T, B, C, ...] -> [B, C]
+            per_sample = spikes.sum(0)
+            totals = per_sample.reshape(*per_sample.shape[:2], -1).sum(2)
+            parts[name].append(totals.round().long().numpy())
+        return hook
+
+    hooks = [getattr(model, name).register_forward_hook(record(name)) for name in names]
     n_drain = count_spiking_layers(model)
     model.eval()
     try:
