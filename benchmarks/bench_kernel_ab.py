@@ -11,7 +11,8 @@ a change in the host's speed hits both alike. It checks that both give the same 
 counters, and prints the median ratio of CPU seconds per inference (current / baseline);
 ``--loaded`` runs the comparison beside a CPU-bound process. The two kernels must agree on
 the flat network's columns (``AXON_*``, ``RUN_*``, ``SEG_*``, ``BLOCK_BITS``), which
-:mod:`snncompiler.sim.reference_flat` lays out with the current one.
+:mod:`snncompiler.sim.reference_flat` lays out with the current one, and on ``run_sample``'s
+arguments (a baseline from before the synaptic delays' accumulator ring takes others).
 """
 
 from __future__ import annotations

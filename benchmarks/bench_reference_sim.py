@@ -194,7 +194,7 @@ def print_kernel_breakdown(program, run, address, steps: int) -> None:
         chosen = [m[select(m)] for m in messages]
         start = time.perf_counter()
         for m in chosen:
-            kernel.deliver(m.size, m, np.ones(m.size, np.int64), net, q, hit, pending, core_step)
+            kernel.deliver(m.size, m, np.ones(m.size, np.int64), net, q, hit, pending, core_step, 0)
         return time.perf_counter() - start
 
     replay(lambda m: dense[m])

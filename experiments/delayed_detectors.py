@@ -2,12 +2,11 @@ r"""Would synaptic delays lift DodgeNet's direction detectors? A float-model exp
 
     python experiments/delayed_detectors.py TRAIN --window 30 [--n 1600]
         [--lags 0,0,0,0,0,0,0,0 0,2,4,8,12,16,24,32 ...] [--gain G1]
-        [--end-to-end 0,2,4,8,12,16,24,32] [-o OUT.json]
+        [--end-to-end 0,2,4,8,12,16,24,32 [--save OUT.pt]] [-o OUT.json]
 
-Loihi 1 gives every synapse a delay of 0-62 steps (DESIGN section 3), but the compiler emits
-none (``delay_bits = 0``), so the motion pathway's first layer
-(``snncompiler/dodging/motion_init.py``, step 1) weighs time only through the neuron's two
-decays. Its rightward detector of pair ``j`` excites from the centre column ``c`` and
+Loihi 1 gives every synapse a delay of 0-62 steps (DESIGN section 3), and the shipped motion
+pathway's first layer (``snncompiler/dodging/motion_init.py``, step 1) uses none: it weighs
+time only through the neuron's two decays. Its rightward detector of pair ``j`` excites from the centre column ``c`` and
 inhibits from ``c + 1``; here that inhibition reaches the neuron :math:`d_j` steps late:
 
 .. math:: I_{\rightarrow}[t, y, c] = g_1 b_j \sum_{p, \Delta y} a[t, p, y + \Delta y, c]
@@ -33,9 +32,9 @@ positions; the script prints
 model with the delayed detectors in place of its first layer, its later gains fitted again
 by the motion fit's own grid search (g1 kept; g2, g3, g4 over wider grids than the shipped
 fit's, as the later layers now see more spikes), decides the next 800 training windows after
-the first ``--n``, which neither fit saw; the shipped weights decide the same windows. On
-the chip this needs a compiler that emits synaptic delays, which it does not yet
-(``models/dodgenet_training.md``).
+the first ``--n``, which neither fit saw; the shipped weights decide the same windows.
+``--save OUT.pt`` writes that model, delays and all, as a self-describing checkpoint that
+``snnc compile`` puts on the chip (the compiler emits each synapse's delay).
 """
 
 from __future__ import annotations
@@ -48,12 +47,15 @@ import numpy as np
 import torch
 from torch import nn
 
+import snncompiler.nn as snn
 from global_readout import TotalsReadout
 from snncompiler.dodging.dataset import TRAIN_SET, SampleSet, load_set
 from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
 from snncompiler.dodging.motion_fit import fit_gains
 from snncompiler.dodging.motion_init import DETECTORS, GAINS, motion_kernels
 from snncompiler.dodging.train import accuracy, batch_input, count_spiking_layers, output_counts
+from snncompiler.frontends.architecture import TimeSpec
+from snncompiler.frontends.checkpoint import save_checkpoint
 from snncompiler.frontends.model_files import load_model
 
 #: The largest synaptic delay Loihi 1 takes (DESIGN section 3).
@@ -65,34 +67,16 @@ LATER_GAIN_FACTORS = (0.35, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8)
 N_GAIN_FIT = 800
 
 
-def delayed_conv2d(x: torch.Tensor, weight: torch.Tensor, delay: torch.Tensor) -> torch.Tensor:
-    """A 3 x 3 convolution (padding 1) of time-major spikes ``x`` ``[T, B, C, H, W]`` in which
-    synapse ``weight[o, i, ky, kx]`` delivers ``delay[o, i, ky, kx]`` steps late (the input of
-    step ``t - d``; zero before the run)."""
-    steps, batch = x.shape[:2]
-    flat = x.flatten(0, 1)
-    out = 0
-    for d in delay.unique().tolist():
-        part = nn.functional.conv2d(flat, weight * (delay == d), padding=1)
-        part = part.reshape(steps, batch, *part.shape[1:])
-        out = out + (part if d == 0 else torch.cat([torch.zeros_like(part[:d]), part[:-d]]))
-    return out
-
-
-class DelayedConv2d(nn.Conv2d):
-    """A 3 x 3 convolution (padding 1, no bias) on time-major spikes whose synapses deliver
-    ``delay`` steps late (:func:`delayed_conv2d`). It is a :class:`torch.nn.Conv2d` with its
-    own weights, so the motion start's gain setters and fit act on it as on the shipped layer;
-    the delays stay."""
-
-    def __init__(self, weight: torch.Tensor, delay: torch.Tensor):
-        super().__init__(weight.shape[1], weight.shape[0], 3, padding=1, bias=False)
-        with torch.no_grad():
-            self.weight.copy_(weight)
-        self.register_buffer("delay", delay.clone())
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return delayed_conv2d(x, self.weight, self.delay)
+def delayed_layer(weight: torch.Tensor, delay: torch.Tensor) -> snn.Conv2d:
+    """A 3 x 3 convolution (padding 1, no bias) holding ``weight`` and its synapses' ``delay``
+    (:class:`snncompiler.nn.Conv2d` with delays: what the compiler puts on the chip). It is a
+    :class:`torch.nn.Conv2d`, so the motion start's gain setters and fit act on it as on the
+    shipped layer; the delays stay."""
+    layer = snn.Conv2d(weight.shape[1], weight.shape[0], 3, padding=1, delays=True)
+    with torch.no_grad():
+        layer.weight.copy_(weight)
+        layer.delay.copy_(delay)
+    return layer
 
 
 def detector_bank(lags: list[int], gain: float, in_channels: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
@@ -136,9 +120,10 @@ def detector_totals(model: nn.Module, pool1: torch.Tensor, weight: torch.Tensor,
                     batch: int = 100) -> np.ndarray:
     """Spikes per detector channel ``[n, 2 P]`` over time and positions, with the model's
     first-layer neuron."""
+    layer = delayed_layer(weight, delay)
     with torch.no_grad():
         return np.concatenate([
-            model.conv1_lif(delayed_conv2d(pool1[:, s:s + batch].float(), weight, delay))
+            model.conv1_lif(layer(pool1[:, s:s + batch].float()))
             .sum(dim=(0, 3, 4)).round().long().numpy()
             for s in range(0, pool1.shape[1], batch)])
 
@@ -165,7 +150,7 @@ def end_to_end(model: nn.Module, samples: SampleSet, held_out: np.ndarray, windo
         return accuracy(counts, labels), float((counts[:, 0] == counts[:, 1]).mean())
 
     shipped, shipped_ties = decide()
-    model.conv1 = DelayedConv2d(*detector_bank(lags, gain))
+    model.conv1 = delayed_layer(*detector_bank(lags, gain))
     grid = ((gain,),) + tuple(tuple(round(g * f, 6) for f in LATER_GAIN_FACTORS) for g in GAINS[1:])
     fit = fit_gains(model, samples, np.arange(N_GAIN_FIT), window_ms, grid=grid,
                     progress=lambda line: print(line, flush=True))
@@ -188,11 +173,15 @@ def main() -> None:
     parser.add_argument("--end-to-end", metavar="LAGS",
                         help="also fit the later gains with these lags and decide the next "
                              f"{N_GAIN_FIT} training windows after the first --n")
+    parser.add_argument("--save", type=Path, metavar="OUT.pt",
+                        help="with --end-to-end: write the fitted model with its delays as a "
+                             "self-describing checkpoint (snnc compile OUT.pt)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("-o", "--output", type=Path)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    model = load_model(DEFINITION, weights=shipped_weights(args.window)).module
+    loaded = load_model(DEFINITION, weights=shipped_weights(args.window))
+    model = loaded.module
     gain = args.gain if args.gain is not None else shipped_gain(model)
     every = load_set(args.train, TRAIN_SET)
     samples = every.subset(np.arange(min(args.n, len(every))))
@@ -220,6 +209,8 @@ def main() -> None:
         print(f"end to end, gains {row['gains']}: fit {row['fit_success']:.4f}; windows "
               f"{row['held_out'][0]}-{row['held_out'][1] - 1}: shipped {row['shipped']['success']:.4f}"
               f", delayed {row['delayed']['success']:.4f} (ties {row['delayed']['ties']:.4f})", flush=True)
+        if args.save:
+            save_checkpoint(args.save, model, loaded.input_shape, TimeSpec(steps=args.window, step_us=1000))
     if args.output:
         args.output.write_text(json.dumps(results, indent=2) + "\n")
 

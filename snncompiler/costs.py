@@ -47,7 +47,8 @@ def list_words(n_synapses: np.ndarray, run_max: int, bits_per_synapse: int, head
 
 @dataclass(frozen=True)
 class SynapseFormat:
-    """Bit widths of stored synapses, from the target (no delays: ``delay_bits = 0``)."""
+    """Bit widths of stored synapses: the target's, with ``delay_bits`` per synapse for a
+    layer's delays (:attr:`~snncompiler.ir.qgraph.QuantizedLayer.delay_bits`; 0: no delays)."""
 
     weight_bits: int
     delay_bits: int
@@ -58,9 +59,9 @@ class SynapseFormat:
     run_max: int
 
     @classmethod
-    def of(cls, target: Target) -> SynapseFormat:
+    def of(cls, target: Target, delay_bits: int = 0) -> SynapseFormat:
         core = target.chip.core
-        return cls(target.chip.registers.weight_bits, 0, core.synapse_tag_bits,
+        return cls(target.chip.registers.weight_bits, delay_bits, core.synapse_tag_bits,
                    core.synapse_index_bits, core.synapse_run_header_bits, core.synapse_word_bits,
                    core.synapse_run_max)
 

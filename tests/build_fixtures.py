@@ -49,7 +49,7 @@ def _core(qgraph: QuantizedGraph, index: int, target: Target) -> CoreTables:
     bits = target.chip.registers.weight_bits + lim.synapse_index_bits
     synapses = SynapseTable(
         ptr=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), offset=post.astype(np.int64),
-        weight=matrix.T[pre, post].astype(np.int64), wgt_exp=np.full(layer.n_inputs, layer.wgt_exp),
+        weight=matrix.T[pre, post].astype(np.int64), delay=np.zeros(post.size, np.int64), wgt_exp=np.full(layer.n_inputs, layer.wgt_exp),
         storage=np.full(layer.n_inputs, FORMAT_SPARSE), delay_bits=np.zeros(layer.n_inputs, np.int64),
         words=list_words(counts, lim.synapse_run_max, bits, lim.synapse_run_header_bits,
                          lim.synapse_word_bits))

@@ -4,7 +4,7 @@ It does not use the partition or place stages: each layer's neurons are cut into
 at most ``cap`` compartments, each chunk goes to a randomly drawn free ``(chip, core)`` slot
 of the board (so layers spread over cores and chips), and compartments inside a core are
 shuffled. For every ``(source neuron, core)`` pair with synapses, the row of
-``(local compartment, weight)`` is stored as a list relative to its smallest compartment
+``(local compartment, weight, delay)`` is stored as a list relative to its smallest compartment
 (the base); identical rows share one input axon (merged axons, as in pooling windows) and
 rows equal up to the base share one list. It exercises every indirection of
 :mod:`snncompiler.ir.tables` while being simple enough to trust.
@@ -26,16 +26,17 @@ class _Core:
         self.chip, self.core = chip, core
         self.layer, self.neuron = [], []
         self.lists: dict[tuple[bytes, bytes], int] = {}
-        self.list_rows: list[tuple[np.ndarray, np.ndarray, int]] = []
+        self.list_rows: list[tuple[np.ndarray, np.ndarray, int, np.ndarray, int]] = []
         self.axons: dict[tuple[int, int], int] = {}
         self.routes: dict[int, list[tuple[int, int, int]]] = {}
 
-    def axon_for(self, local: np.ndarray, weight: np.ndarray, wgt_exp: int) -> int:
+    def axon_for(self, local: np.ndarray, weight: np.ndarray, wgt_exp: int, delay: np.ndarray,
+                 delay_bits: int) -> int:
         base = int(local.min())
-        key = ((local - base).tobytes(), weight.tobytes() + bytes([wgt_exp & 0xFF]))
+        key = ((local - base).tobytes(), weight.tobytes() + bytes([wgt_exp & 0xFF]) + delay.tobytes())
         if key not in self.lists:
             self.lists[key] = len(self.list_rows)
-            self.list_rows.append((local - base, weight, wgt_exp))
+            self.list_rows.append((local - base, weight, wgt_exp, delay, delay_bits))
         return self.axons.setdefault((self.lists[key], base), len(self.axons))
 
 
@@ -61,17 +62,19 @@ def _place(qgraph: QuantizedGraph, target: Target, cap: int, rng, shuffle: bool)
 def _wire(qgraph: QuantizedGraph, cores: list[_Core], where: list, input_routes: dict) -> None:
     names = [layer.name for layer in qgraph.layers]
     for index, layer in enumerate(qgraph.layers):
-        pre, post, weight = connections(layer)
+        pre, post, weight, delay = connections(layer, with_delay=True)
         core_of, local_of = where[index]
         dest = core_of[post]
         order = np.lexsort((local_of[post], dest, pre))
-        pre, dest, local, weight = pre[order], dest[order], local_of[post][order], weight[order]
+        pre, dest, local, weight, delay = (pre[order], dest[order], local_of[post][order],
+                                           weight[order], delay[order])
         cut = np.flatnonzero(np.diff(pre) | np.diff(dest)) + 1
         for lo, hi in zip(np.concatenate([[0], cut]), np.concatenate([cut, [pre.size]])):
             if hi <= lo:
                 continue
             core = cores[dest[lo]]
-            axon = core.axon_for(local[lo:hi], weight[lo:hi], layer.wgt_exp)
+            axon = core.axon_for(local[lo:hi], weight[lo:hi], layer.wgt_exp, delay[lo:hi],
+                                 layer.delay_bits)
             entry = (core.chip, core.core, axon)
             if layer.source == qgraph.input_name:
                 input_routes.setdefault(int(pre[lo]), []).append(entry)
@@ -116,9 +119,10 @@ def _core_tables(core: _Core, qgraph: QuantizedGraph, target: Target) -> CoreTab
             ptr=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
             offset=np.concatenate([r[0] for r in rows] or [np.zeros(0)]).astype(np.int64),
             weight=np.concatenate([r[1] for r in rows] or [np.zeros(0)]).astype(np.int64),
+            delay=np.concatenate([r[3] for r in rows] or [np.zeros(0)]).astype(np.int64),
             wgt_exp=np.array([r[2] for r in rows], np.int64),
             storage=np.full(len(rows), FORMAT_SPARSE, np.int64),
-            delay_bits=np.zeros(len(rows), np.int64), words=lengths),
+            delay_bits=np.array([r[4] for r in rows], np.int64), words=lengths),
         InputAxonTable(list=lists, base=bases),
         _csr(core.routes, n))
 

@@ -1,5 +1,7 @@
-"""experiments/delayed_detectors.py: a synapse's delay moves its input exactly that many steps
-later, zero delays are the shipped first layer, and the bank is the mirror-paired detectors."""
+"""experiments/delayed_detectors.py: zero delays are the shipped first layer, the bank is the
+mirror-paired detectors, and the delayed layer is the compiler's (``snncompiler.nn.Conv2d``
+with delays; that a delay moves a synapse's input exactly that many steps later is
+``tests/test_delays.py``'s)."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+import snncompiler.nn as snn
 from conftest import ROOT
 from snncompiler.dodging.dataset import synthesize_set
 from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
@@ -21,20 +24,6 @@ spec = importlib.util.spec_from_file_location("delayed_detectors",
                                               ROOT / "experiments" / "delayed_detectors.py")
 delayed_detectors = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(delayed_detectors)
-
-
-def test_a_delayed_synapse_delivers_its_input_that_many_steps_late():
-    gen = torch.Generator().manual_seed(0)
-    x = (torch.rand(12, 2, 2, 6, 6, generator=gen) < 0.3).float()
-    weight = torch.randn(3, 2, 3, 3, generator=gen)
-    delay = torch.randint(0, 4, (3, 2, 3, 3), generator=gen)
-    out = delayed_detectors.delayed_conv2d(x, weight, delay)
-    expected = torch.zeros_like(out)
-    for d in range(4):
-        part = torch.nn.functional.conv2d(x.flatten(0, 1), weight * (delay == d), padding=1)
-        part = part.reshape(out.shape)
-        expected[d:] += part[:out.shape[0] - d]
-    assert delay.unique().numel() == 4 and torch.allclose(out, expected, atol=1e-6)
 
 
 def test_zero_lags_are_the_shipped_first_layer():
@@ -68,11 +57,9 @@ def test_the_opponent_sign_counts_a_tie_as_wrong():
 
 def test_the_delayed_layer_takes_the_motion_gains_and_keeps_its_delays():
     model = load_model(DEFINITION, weights=shipped_weights(30)).module
-    model.conv1 = delayed_detectors.DelayedConv2d(*delayed_detectors.detector_bank([0, 2, 4, 8] * 2, 1.0))
+    model.conv1 = delayed_detectors.delayed_layer(*delayed_detectors.detector_bank([0, 2, 4, 8] * 2, 1.0))
     set_layer_gain(model, 0, 0.3)
     weight, delay = delayed_detectors.detector_bank([0, 2, 4, 8] * 2, 0.3)
     assert torch.allclose(model.conv1.weight, weight) and torch.equal(model.conv1.delay, delay)
     assert synapse_layers(model)[0] is model.conv1
-    x = (torch.rand(9, 1, 2, 8, 8, generator=torch.Generator().manual_seed(1)) < 0.3).float()
-    with torch.no_grad():
-        assert torch.allclose(model.conv1(x), delayed_detectors.delayed_conv2d(x, weight, delay))
+    assert isinstance(model.conv1, snn.Conv2d) and "conv1.delay" in model.state_dict()

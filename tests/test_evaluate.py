@@ -158,3 +158,23 @@ def test_jobs_below_one_is_a_user_error(weights, tmp_path, capsys):
               "--weights", str(weights), "-o", str(tmp_path / "ev"), "--jobs", "0"])
     assert exit_info.value.code == 2
     assert "argument --jobs: 0 is outside [1, 64]" in capsys.readouterr().err
+
+
+def test_a_self_describing_checkpoint_is_evaluated_as_the_network_it_describes(dodgenet, tmp_path):
+    """A DodgeNet variant the definition cannot load (its first layer with synaptic delays)
+    compiles and runs from its own checkpoint; plain weights go with the definition."""
+    import snncompiler.nn as snn
+    from snncompiler.dodging.evaluate import DEFINITION, load_float_model, network_files
+    from snncompiler.frontends.checkpoint import save_checkpoint
+    torch.manual_seed(4)
+    model = dodgenet.build()
+    plain = tmp_path / "plain.pt"
+    torch.save(model.state_dict(), plain)
+    assert network_files(plain) == {"model": str(DEFINITION), "weights": str(plain)}
+    model.conv1 = snn.Conv2d(2, 16, 3, padding=1, delays=True)
+    model.conv1.delay.fill_(3)
+    variant = save_checkpoint(tmp_path / "variant.pt", model, dodgenet.INPUT_SHAPE)
+    assert network_files(variant) == {"model": str(variant)}
+    assert int(load_float_model(variant).conv1.delay.max()) == 3
+    built = compile_dodgenet(variant, "kapoho-bay", tmp_path / "build")
+    assert built.build.qgraph.layer("conv1").max_delay == 3

@@ -7,6 +7,7 @@ which never sees the tables.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -32,7 +33,7 @@ from snncompiler.sim.reference_kernel import (AXON_BASE, AXON_FIRST_HI, AXON_RUN
                                               AXON_SHIFT, AXON_SYN_HI, AXON_SYN_LO, AXON_TARGET,
                                               RUN_OFFSET, RUN_SYNAPSE, advance)
 from snncompiler.target import TARGETS_DIR, load_target
-from snncompiler.ir.tables import CoreTables, SynapseTable, Tables
+from snncompiler.ir.tables import Tables
 
 
 def small_target(tmp_path, compartments: int, cores_per_chip: int, chips: tuple[int, int]):
@@ -190,12 +191,8 @@ def test_advance_matches_compartment_step_at_the_limits(kapoho):
 
 def corrupt(tables: Tables, core_index: int, **synapse_fields) -> Tables:
     core = tables.cores[core_index]
-    syn = core.synapses
-    fields = {f: getattr(syn, f) for f in ("ptr", "offset", "weight", "wgt_exp", "storage", "delay_bits", "words")}
-    fields.update(synapse_fields)
     cores = list(tables.cores)
-    cores[core_index] = CoreTables(core.chip_id, core.core_id, core.compartments, SynapseTable(**fields),
-                                   core.input_axons, core.output_axons)
+    cores[core_index] = dataclasses.replace(core, synapses=dataclasses.replace(core.synapses, **synapse_fields))
     return Tables(**{**tables.__dict__, "cores": tuple(cores)})
 
 

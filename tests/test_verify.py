@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from snncompiler.cli import main
 from snncompiler.recipe import resolve_recipe
 from snncompiler.report.html import render_html
 from snncompiler.sim.quantized import simulate_quantized, with_drain
-from snncompiler.ir.tables import CoreTables, SynapseTable, Tables
+from snncompiler.ir.tables import Tables
 from snncompiler.target import load_target
 
 REPO = Path(__file__).resolve().parents[1]
@@ -40,11 +41,8 @@ def with_weight(tables: Tables, core_index: int, synapse: int, value: int) -> Ta
     syn = core.synapses
     weight = syn.weight.copy()
     weight[synapse] = value
-    fields = {f: getattr(syn, f) for f in ("ptr", "offset", "wgt_exp", "storage", "delay_bits", "words")}
     cores = list(tables.cores)
-    cores[core_index] = CoreTables(core.chip_id, core.core_id, core.compartments,
-                                   SynapseTable(weight=weight, **fields), core.input_axons,
-                                   core.output_axons)
+    cores[core_index] = dataclasses.replace(core, synapses=dataclasses.replace(syn, weight=weight))
     return Tables(**{**tables.__dict__, "cores": tuple(cores)})
 
 

@@ -14,6 +14,7 @@ narrowest integer type holding its values, declared in the manifest and checked 
     qgraph.json          QGraphDoc: the quantized network, layer by layer
     qgraph/layerNNN_weight.npy     weight fields W / weight_step of layer NNN
     qgraph/layerNNN_bias_mant.npy  per-neuron bias mantissas (layers with a bias)
+    qgraph/layerNNN_delay.npy      per-synapse delays in steps (layers with delays)
     placement.json       PlacementDoc: each layer piece -> chip, core, compartment range;
                          per core used/limit of every resource; per layer cores, tiles and the
                          binding constraint; cores used and the lower bound
@@ -21,9 +22,10 @@ narrowest integer type holding its values, declared in the manifest and checked 
     cores/<table>_<field>.npy      per-core tables, concatenated over cores in (chip, core)
                          order (see snncompiler.artifact.tables_io): compartments_* (layer,
                          neuron, profile, bias; profile_* registers; threshold_vth_mant),
-                         synapses_* (CSR ptr, offset runs, weight fields; per list
-                         wgt_exp, storage, delay_bits, words), input_axons_{list,base}, output_axons_{ptr,chip,
-                         core,axon} (compartment -> destination chip, core, input axon)
+                         synapses_* (CSR ptr, offset runs, weight fields, delays when
+                         some is not 0; per list wgt_exp, storage, delay_bits, words),
+                         input_axons_{list,base}, output_axons_{ptr,chip,core,axon}
+                         (compartment -> destination chip, core, input axon)
     addresses/{chip,core,compartment}.npy   neuron address table: (layer, neuron) ->
                          (chip, core, compartment), layers concatenated in order
     input_routes/{ptr,chip,core,axon}.npy   flat input neuron -> (chip, core, axon)

@@ -82,8 +82,10 @@ class LayerDoc(_Strict):
     """One :class:`~snncompiler.ir.qgraph.QuantizedLayer`; arrays in ``qgraph/``.
 
     ``qgraph/layer{index:03d}_weight.npy`` (the weight field ``W / weight_step`` of
-    :class:`QGraphDoc`, ``weight_shape``) and, when ``has_bias``,
-    ``qgraph/layer{index:03d}_bias_mant.npy`` (one per neuron).
+    :class:`QGraphDoc`, ``weight_shape``), when ``has_bias``
+    ``qgraph/layer{index:03d}_bias_mant.npy`` (one per neuron) and, when ``has_delay``,
+    ``qgraph/layer{index:03d}_delay.npy`` (the synaptic delays, ``weight_shape``; absent in
+    builds of networks without delays, which then read as all 0).
     """
 
     index: NonNegative
@@ -101,6 +103,7 @@ class LayerDoc(_Strict):
     padding: tuple[int, int]
     groups: int = Field(gt=0)
     compartment: CompartmentDoc
+    has_delay: bool = False
 
 
 class QGraphDoc(_Strict):
@@ -213,7 +216,8 @@ class TablesDoc(_Strict):
 
     ``event_map_height``/``event_map_width`` are set when the build has an event map
     (a ``(2, H, W)`` input), else None. Synapse weights are stored divided by
-    ``weight_step`` (the target's mixed-sign step).
+    ``weight_step`` (the target's mixed-sign step). ``has_delays``: whether the synapses'
+    delays are stored (``cores/synapses_delay.npy``); without, every delay is 0.
     """
 
     target_name: str
@@ -226,3 +230,4 @@ class TablesDoc(_Strict):
     cores: tuple[CoreCountsDoc, ...]
     event_map_height: Annotated[int, Field(gt=0)] | None = None
     event_map_width: Annotated[int, Field(gt=0)] | None = None
+    has_delays: bool = False

@@ -19,8 +19,8 @@ from snncompiler.ir.qgraph import CompartmentParams, QuantizedGraph, QuantizedLa
 QGRAPH_NAME = "qgraph.json"
 
 
-def _array_names(index: int) -> tuple[str, str]:
-    return f"qgraph/layer{index:03d}_weight.npy", f"qgraph/layer{index:03d}_bias_mant.npy"
+def _array_names(index: int) -> tuple[str, str, str]:
+    return tuple(f"qgraph/layer{index:03d}_{field}.npy" for field in ("weight", "bias_mant", "delay"))
 
 
 def _layer_doc(index: int, layer: QuantizedLayer) -> LayerDoc:
@@ -35,17 +35,21 @@ def _layer_doc(index: int, layer: QuantizedLayer) -> LayerDoc:
         compartment=CompartmentDoc(
             decay_u=int(params.decay_u), decay_v=int(params.decay_v),
             vth_mant=int(params.vth_mant), refract_delay=int(params.refract_delay),
-            bias_exp=int(params.bias_exp), has_bias=bool(params.bias_mant.size)))
+            bias_exp=int(params.bias_exp), has_bias=bool(params.bias_mant.size)),
+        has_delay=layer.delay is not None)
 
 
 def write_qgraph(writer: DirectoryWriter, qgraph: QuantizedGraph, weight_step: int) -> None:
-    """Write ``qgraph.json`` and the layers' weight fields (``W / weight_step``) and bias arrays."""
+    """Write ``qgraph.json`` and the layers' weight fields (``W / weight_step``), bias and
+    delay arrays."""
     docs = []
     for index, layer in enumerate(qgraph.layers):
-        weight_name, bias_name = _array_names(index)
+        weight_name, bias_name, delay_name = _array_names(index)
         writer.write_array(weight_name, weight_field(layer.weight, weight_step))
         if layer.compartment.bias_mant.size:
             writer.write_array(bias_name, np.asarray(layer.compartment.bias_mant, np.int64).ravel())
+        if layer.delay is not None:
+            writer.write_array(delay_name, np.asarray(layer.delay, np.int64))
         docs.append(_layer_doc(index, layer))
     writer.write_json(QGRAPH_NAME, QGraphDoc(
         weight_step=weight_step, input_name=qgraph.input_name, input_shape=tuple(map(int, qgraph.input_shape)),
@@ -89,21 +93,25 @@ def read_qgraph(reader: DirectoryReader, weight_step: int) -> QuantizedGraph:
         raise ArtifactError(f"build {reader.root} holds an inconsistent quantized network", problems)
     layers = []
     for layer in doc.layers:
-        weight_name, bias_name = _array_names(layer.index)
+        weight_name, bias_name, delay_name = _array_names(layer.index)
         weight = reader.read_array(weight_name, len(layer.weight_shape)) * doc.weight_step
         n_neurons = int(np.prod(layer.out_shape))
         bias = (reader.read_array(bias_name, 1) if layer.compartment.has_bias
                 else np.zeros(0, np.int64))
-        if weight.shape != layer.weight_shape or bias.size not in (0, n_neurons):
+        delay = reader.read_array(delay_name, len(layer.weight_shape)) if layer.has_delay else None
+        if (weight.shape != layer.weight_shape or bias.size not in (0, n_neurons)
+                or (delay is not None and delay.shape != layer.weight_shape)):
+            found = [weight.shape, bias.shape] + ([] if delay is None else [delay.shape])
             raise ArtifactError(f"build {reader.root}: layer {layer.name} arrays have shapes "
-                                f"{list(weight.shape)} and {list(bias.shape)}, expected "
-                                f"{list(layer.weight_shape)} and [{n_neurons}]")
+                                f"{', '.join(str(list(f)) for f in found)}, expected "
+                                f"{list(layer.weight_shape)}, [{n_neurons}]"
+                                + ("" if delay is None else f" and {list(layer.weight_shape)}"))
         params = layer.compartment
         layers.append(QuantizedLayer(
             name=layer.name, neuron_name=layer.neuron_name, op=layer.op, kind=layer.kind,
             source=layer.source, in_shape=layer.in_shape, out_shape=layer.out_shape,
             weight=weight, wgt_exp=layer.wgt_exp, scale=layer.scale, stride=layer.stride,
-            padding=layer.padding, groups=layer.groups,
+            padding=layer.padding, groups=layer.groups, delay=delay,
             compartment=CompartmentParams(params.decay_u, params.decay_v, params.vth_mant,
                                           params.refract_delay, bias, params.bias_exp)))
     return QuantizedGraph(input_name=doc.input_name, input_shape=doc.input_shape,

@@ -12,6 +12,8 @@ Stored encoded, all exactly invertible (:mod:`snncompiler.artifact.encoding`):
 * ``synapses.weight`` as the chip's weight field ``W / TablesDoc.weight_step``;
 * ``synapses.offset`` (concatenated over cores) as runs of consecutive offsets,
   ``cores/synapses_offset_{start,length}.npy`` (a dense run costs two numbers, not 64);
+* ``synapses.delay`` only when some delay is not 0 (``TablesDoc.has_delays``): a build of a
+  network without delays has no ``cores/synapses_delay.npy`` and reads as all delays 0;
 * the input routes: with an event map (a ``(2, H, W)`` input) only the event map
   ``event_map/{counts,chip,core,axon}.npy`` is stored and the routes by input neuron are
   its re-indexing (:func:`~snncompiler.ir.tables.routes_of`); else
@@ -49,7 +51,7 @@ CORE_ARRAYS: tuple[tuple[str, str, Callable[[CoreCountsDoc], int]], ...] = (
                     "profile_threshold")),
     ("compartments", "threshold_vth_mant", lambda c: c.n_thresholds),
     ("synapses", "ptr", lambda c: c.n_lists),
-    *(("synapses", field, lambda c: c.n_synapses) for field in ("offset", "weight")),
+    *(("synapses", field, lambda c: c.n_synapses) for field in ("offset", "weight", "delay")),
     *(("synapses", field, lambda c: c.n_lists)
       for field in ("wgt_exp", "storage", "delay_bits", "words")),
     *(("input_axons", field, lambda c: c.n_input_axons) for field in ("list", "base")),
@@ -58,6 +60,7 @@ CORE_ARRAYS: tuple[tuple[str, str, Callable[[CoreCountsDoc], int]], ...] = (
 )
 OFFSET_NAME = "cores/synapses_offset"
 WEIGHT_NAME = "cores/synapses_weight.npy"
+DELAY_NAME = "cores/synapses_delay.npy"
 ROUTE_FIELDS = ("chip", "core", "axon")
 ADDRESS_FIELDS = ("chip", "core", "compartment")
 
@@ -80,10 +83,18 @@ def _core_name(table: str, field: str) -> str:
     return f"cores/{table}_{'counts' if field == 'ptr' else field}.npy"
 
 
-def _write_core_arrays(writer: DirectoryWriter, cores: tuple[CoreTables, ...], weight_step: int) -> None:
+def has_delays(tables: Tables) -> bool:
+    """Whether any synapse of ``tables`` has a delay."""
+    return any(core.synapses.delay.any() for core in tables.cores)
+
+
+def _write_core_arrays(writer: DirectoryWriter, cores: tuple[CoreTables, ...], weight_step: int,
+                       delays: bool) -> None:
     for table, field, _ in CORE_ARRAYS:
         arrays = [getattr(getattr(core, table), field) for core in cores]
         values = _concat([np.diff(a) for a in arrays] if field == "ptr" else arrays)
+        if _core_name(table, field) == DELAY_NAME and not delays:
+            continue
         if (table, field) == ("synapses", "offset"):
             start, length = encode_runs(values)
             writer.write_array(f"{OFFSET_NAME}_start.npy", start)
@@ -102,7 +113,8 @@ def _write_routes(writer: DirectoryWriter, folder: str, routes: Routes) -> None:
 
 def write_tables(writer: DirectoryWriter, tables: Tables, weight_step: int) -> None:
     """Write ``tables.json`` and every table array, see module docstring."""
-    _write_core_arrays(writer, tables.cores, weight_step)
+    delays = has_delays(tables)
+    _write_core_arrays(writer, tables.cores, weight_step, delays)
     for field in ADDRESS_FIELDS:
         writer.write_array(f"addresses/{field}.npy",
                            _concat([getattr(a, field) for a in tables.neuron_addresses]))
@@ -121,7 +133,7 @@ def write_tables(writer: DirectoryWriter, tables: Tables, weight_step: int) -> N
                                   out_shape=tuple(map(int, l.out_shape))) for l in tables.layers),
         cores=tuple(_counts(core) for core in tables.cores),
         event_map_height=None if em is None else int(em.height),
-        event_map_width=None if em is None else int(em.width)))
+        event_map_width=None if em is None else int(em.width), has_delays=delays))
 
 
 def _split(array: np.ndarray, counts: list[int], name: str) -> list[np.ndarray]:
@@ -145,6 +157,8 @@ def _read_core_field(reader: DirectoryReader, doc: TablesDoc, table: str, field:
     name = _core_name(table, field)
     if (table, field) == ("synapses", "offset"):
         return _split(_read_offsets(reader, sum(counts)), counts, name)
+    if name == DELAY_NAME and not doc.has_delays:
+        return [np.zeros(n, np.int64) for n in counts]
     values = reader.read_array(name, 1)
     if name == WEIGHT_NAME:
         values = values * doc.weight_step

@@ -37,8 +37,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="steps run after each window before the outputs are read (default: "
                              "one per layer, 7 for DodgeNet); a longer drain lets late evidence "
                              "reach the outputs and delays the decision by N ms")
-    parser.add_argument("--weights", help="trained weights (default: models/dodgenet_w<W>.pt, "
-                                          "else models/dodgenet.pt)")
+    parser.add_argument("--weights", help="trained weights for DodgeNet's definition (default: "
+                                          "models/dodgenet_w<W>.pt, else models/dodgenet.pt), or "
+                                          "a self-describing checkpoint of a DodgeNet variant")
     parser.add_argument("--target", default="kapoho-bay")
     parser.add_argument("--no-float", action="store_true", help="skip the float model's figures")
     parser.add_argument("--seed", type=SEED, default=0)

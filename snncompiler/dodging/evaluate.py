@@ -210,16 +210,34 @@ class CompiledNetwork:
         return self.build.manifest.recipe.time.drain_steps_for(len(self.build.tables.layers))
 
 
+def network_files(weights: Path) -> dict[str, str]:
+    """The recipe's model keys for ``weights``: a self-describing checkpoint (``snnc pack``,
+    ``save_checkpoint``: a DodgeNet variant such as one with synaptic delays) is the network
+    itself; a plain state_dict goes with DodgeNet's definition."""
+    from snncompiler.frontends.checkpoint import is_checkpoint
+    from snncompiler.frontends.model_files import read_torch_file
+    if is_checkpoint(read_torch_file(weights)):
+        return {"model": str(weights)}
+    return {"model": str(DEFINITION), "weights": str(weights)}
+
+
+def load_float_model(weights: Path) -> nn.Module:
+    """The torch model of ``weights`` (see :func:`network_files`)."""
+    from snncompiler.frontends.model_files import load_model
+    files = network_files(weights)
+    return load_model(files["model"], weights=files.get("weights")).module
+
+
 def compile_dodgenet(weights: Path, target: str, output: Path,
                      progress=lambda message: None, drain_steps: int | None = None) -> CompiledNetwork:
-    """Compile DodgeNet with ``weights`` for ``target`` into ``output`` and load it back;
-    its recipe asks for ``drain_steps`` after each window (None: one per layer)."""
+    """Compile DodgeNet with ``weights`` (see :func:`network_files`) for ``target`` into
+    ``output`` and load it back; its recipe asks for ``drain_steps`` after each window
+    (None: one per layer)."""
     if not weights.is_file():
         raise ConfigError(f"no trained weights at {weights}",
                           ["train them with `snnc train` or pass --weights"])
     from snncompiler.pipeline import compile_recipe
-    recipe = resolve_recipe(None, {"model": str(DEFINITION), "weights": str(weights),
-                                   "target": target, "output": str(output),
+    recipe = resolve_recipe(None, {**network_files(weights), "target": target, "output": str(output),
                                    "time.drain_steps": drain_steps})
     outcome = compile_recipe(recipe, progress=progress)
     build = load(outcome.build_dir)
@@ -275,9 +293,8 @@ def _network(task: EvalTask) -> CompiledNetwork:
         network = CompiledNetwork(build, load_program(build.tables, build.target), None)
     if task.with_float and network.model is None:
         import torch
-        from snncompiler.frontends.model_files import load_model
         torch.set_num_threads(1)
-        network = replace(network, model=load_model(DEFINITION, weights=task.weights).module)
+        network = replace(network, model=load_float_model(task.weights))
     _NETWORKS[task.build_dir] = network
     return network
 

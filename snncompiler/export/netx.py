@@ -99,6 +99,10 @@ def _problems(qgraph: QuantizedGraph) -> list[str]:
                             f"{w.min()}..{w.max()}, outside netx's {lo}..{hi} (it would clip them); "
                             "quantize with wgtExp <= 0")
         problems += [p for p in [netx_bias(layer)[1]] if p]
+        if layer.delay is not None:
+            problems.append(f"{layer.name} ({layer.op}): synaptic delays up to {layer.max_delay} steps, "
+                            "which this netx export does not write (its layers hold none); Lava would "
+                            "run the network without them. Run it with snnc simulate")
         if layer.compartment.refract_delay != NETX_REFRACT_DELAY:
             problems.append(f"{layer.name} ({layer.op}): refractory period {layer.compartment.refract_delay} "
                             f"steps, but netx ignores refDelay and runs {NETX_REFRACT_DELAY}; Lava would "

@@ -63,6 +63,9 @@ def _neuron_to_nir(name: str, neuron: ir.CubaLIF, shape: tuple[int, ...], dt_s: 
 def _node_to_nir(name: str, node: ir.Node, in_shape, out_shape, dt_s: float) -> nir.NIRNode:
     if isinstance(node, ir.Input):
         return nir.Input(input_type=np.array(node.shape))
+    if getattr(node, "delay", None) is not None and np.any(node.delay):
+        raise ValueError("per-synapse delays have no NIR node (nir.Delay delays a whole signal, one "
+                         "delay per neuron); export the network without delays or run it with snnc simulate")
     if isinstance(node, ir.Linear):
         return nir.Linear(weight=np.asarray(node.weight, np.float64))
     if isinstance(node, ir.Conv2d):

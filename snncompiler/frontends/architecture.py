@@ -15,14 +15,16 @@ Version :data:`ARCHITECTURE_VERSION`, as YAML (a JSON-like dict in a checkpoint)
       - {name: lif1, type: cuba_lif, current_decay: 0.75, voltage_decay: 0.96875,
          threshold: 0.8, bias_shape: null, refractory_steps: 1, tau_n: 1.0, tau_d: 1.25}
       - {name: conv1, type: conv2d, in_channels: 2, out_channels: 16, kernel_size: [3, 3],
-         stride: [1, 1], padding: [1, 1]}
+         stride: [1, 1], padding: [1, 1], delays: false}
       - {name: block, type: sequential, layers: [...]}   # nested: children named block.<name>
       - {name: flat, type: flatten}
-      - {name: fc1, type: linear, in_features: 2048, out_features: 512}
+      - {name: fc1, type: linear, in_features: 2048, out_features: 512, delays: true}
       - {name: pool, type: sum_pool2d, kernel_size: [2, 2], stride: [2, 2]}
 
 Every parameter is spelled out (no defaults), so a description means the same to every
-version of the code that reads it. Validation is strict (unknown keys, wrong types, an unknown
+version of the code that reads it; the one exception is ``delays`` of conv2d and linear
+layers (per-synapse delays, whose values are a ``delay`` buffer of the state_dict), which came
+later and is false when absent. Validation is strict (unknown keys, wrong types, an unknown
 ``type``, duplicate names are refused, each named by its dotted key). The layer types are the
 modules of :mod:`snncompiler.nn`; their equations are in their docstrings
 (:class:`~snncompiler.nn.CubaLIF`: the paper's Eq. 8).
@@ -60,6 +62,7 @@ class Conv2dSpec(_Strict):
     kernel_size: PositivePair
     stride: PositivePair
     padding: NonNegativePair
+    delays: bool = False
 
 
 class LinearSpec(_Strict):
@@ -70,6 +73,7 @@ class LinearSpec(_Strict):
     type: Literal["linear"]
     in_features: Positive
     out_features: Positive
+    delays: bool = False
 
 
 class AvgPool2dSpec(_Strict):

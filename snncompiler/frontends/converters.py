@@ -18,6 +18,9 @@ Mappings (all on time-major ``[T, B, ...]`` tensors; the IR holds per-sample sha
   :math:`(\\sum x^p)^{1/p}`, which for :math:`p = 1` is the plain window sum.
 * ``nn.Flatten`` with ``start_dim=2, end_dim=-1`` -> :class:`ir.Flatten`.
 * ``snncompiler.nn.CubaLIF`` -> :class:`ir.CubaLIF`.
+* ``snncompiler.nn.Conv2d`` / ``Linear`` built with ``delays=True``: as their torch base, with
+  the ``delay`` buffer as the node's per-synapse delays (integers; range-checked by the
+  quantize stage against the target).
 
 Weights become float64 numpy arrays (copies: the graph never aliases the module).
 """
@@ -25,11 +28,13 @@ Weights become float64 numpy arrays (copies: the graph never aliases the module)
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 import torch
 from torch import nn
 
+from snncompiler import nn as snn
 from snncompiler.ir import graph as ir
 from snncompiler.nn import CubaLIF
 
@@ -130,6 +135,19 @@ def convert_linear(module: nn.Linear) -> ir.Linear:
     if module.bias is not None:
         raise Rejected("a synapse bias is not supported", BIAS_FIX)
     return ir.Linear(weight=to_numpy(module.weight))
+
+
+@converts(snn.Conv2d, snn.Linear)
+def convert_delayed(module: snn.Conv2d | snn.Linear) -> ir.Conv2d | ir.Linear:
+    base = convert_conv2d(module) if isinstance(module, nn.Conv2d) else convert_linear(module)
+    if module.delay is None:
+        return base
+    delay = module.delay.detach().cpu()
+    if delay.is_floating_point() or delay.is_complex() or delay.shape != module.weight.shape:
+        raise Rejected(f"the delay buffer ({delay.dtype}, shape {tuple(delay.shape)}) must hold one "
+                       f"integer per weight (shape {tuple(module.weight.shape)})",
+                       "set it with layer.delay.copy_(...) from an integer tensor")
+    return replace(base, delay=delay.to(torch.int64).numpy().copy())
 
 
 def _pool_window(module) -> tuple[tuple[int, int], tuple[int, int]]:

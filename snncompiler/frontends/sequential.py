@@ -63,12 +63,13 @@ class _Conv2d:
     def describe(name: str, module: snn.Conv2d) -> Conv2dSpec:
         return Conv2dSpec(name=name, type="conv2d", in_channels=module.in_channels,
                           out_channels=module.out_channels, kernel_size=_pair(module.kernel_size),
-                          stride=_pair(module.stride), padding=_conv_padding(module))
+                          stride=_pair(module.stride), padding=_conv_padding(module),
+                          delays=module.delay is not None)
 
     @staticmethod
     def build(spec: Conv2dSpec) -> snn.Conv2d:
         return snn.Conv2d(spec.in_channels, spec.out_channels, tuple(spec.kernel_size),
-                          stride=tuple(spec.stride), padding=tuple(spec.padding))
+                          stride=tuple(spec.stride), padding=tuple(spec.padding), delays=spec.delays)
 
 
 @layer_type(snn.Linear, LinearSpec)
@@ -76,11 +77,11 @@ class _Linear:
     @staticmethod
     def describe(name: str, module: snn.Linear) -> LinearSpec:
         return LinearSpec(name=name, type="linear", in_features=module.in_features,
-                          out_features=module.out_features)
+                          out_features=module.out_features, delays=module.delay is not None)
 
     @staticmethod
     def build(spec: LinearSpec) -> snn.Linear:
-        return snn.Linear(spec.in_features, spec.out_features)
+        return snn.Linear(spec.in_features, spec.out_features, delays=spec.delays)
 
 
 class _Pool:

@@ -40,13 +40,16 @@ class Conv2d:
 
     .. math:: y[o, i, j] = \sum_{c, a, b} W[o, c, a, b]\, x[g(o) + c, s_0 i + a - p_0, s_1 j + b - p_1]
 
-    ``weight`` has shape ``(out_channels, in_channels / groups, kh, kw)``.
+    ``weight`` has shape ``(out_channels, in_channels / groups, kh, kw)``; ``delay`` (None: all
+    0) holds each weight's synaptic delay in steps, of the same shape: the term of ``W[o, c, a, b]``
+    reaches the neuron ``delay[o, c, a, b]`` steps late (:func:`snncompiler.nn.delayed`).
     """
 
     weight: np.ndarray
     stride: tuple[int, int] = (1, 1)
     padding: tuple[int, int] = (0, 0)
     groups: int = 1
+    delay: np.ndarray | None = None
 
     def output_shape(self, in_shape: tuple[int, ...]) -> tuple[int, ...]:
         c_out, c_in_g, kh, kw = self.weight.shape
@@ -61,9 +64,11 @@ class Conv2d:
 
 @dataclass(frozen=True, eq=False)
 class Linear:
-    r"""Dense synapses, no bias: :math:`y = W x` with ``weight`` of shape ``(out, in)``."""
+    r"""Dense synapses, no bias: :math:`y = W x` with ``weight`` of shape ``(out, in)``;
+    ``delay`` (None: all 0) each synapse's delay in steps, of the same shape (see :class:`Conv2d`)."""
 
     weight: np.ndarray
+    delay: np.ndarray | None = None
 
     def output_shape(self, in_shape: tuple[int, ...]) -> tuple[int, ...]:
         if len(in_shape) != 1 or in_shape[0] != self.weight.shape[1]:

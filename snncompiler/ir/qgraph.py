@@ -62,6 +62,9 @@ class QuantizedLayer:
     scale
         The float-to-integer scale S: ``W_int = 2 round(W S / 2)``; states scale by
         ``S 2^(6 + wgt_exp)``.
+    delay
+        int64 synaptic delays in steps, the weight's shape, or None (every delay 0): a spike
+        through ``W[k]`` emitted at ``t`` is integrated at ``t + 1 + delay[k]``.
     """
 
     name: str
@@ -78,6 +81,22 @@ class QuantizedLayer:
     stride: tuple[int, int] = (1, 1)
     padding: tuple[int, int] = (0, 0)
     groups: int = 1
+    delay: np.ndarray | None = None
+
+    @property
+    def max_delay(self) -> int:
+        return 0 if self.delay is None else int(self.delay.max())
+
+    @property
+    def delay_bits(self) -> int:
+        """Bits a stored synapse of this layer needs for its delay (0 without delays)."""
+        return self.max_delay.bit_length()
+
+    def delays_of(self, index: tuple[np.ndarray, ...]) -> np.ndarray:
+        """int64 delays of the weights at ``index`` (``layer.weight[index]``): zeros without delays."""
+        if self.delay is None:
+            return np.zeros(np.broadcast_shapes(*(np.shape(i) for i in index)), np.int64)
+        return self.delay[index].astype(np.int64)
 
     @property
     def n_neurons(self) -> int:
@@ -118,8 +137,9 @@ class QuantizedGraph:
         return self.n_inputs if layer.source == self.input_name else self.layer(layer.source).n_neurons
 
 
-def conv_connections(layer: QuantizedLayer) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every synapse of a conv layer as flat ``(pre, post, weight)`` arrays.
+def conv_synapse_index(layer: QuantizedLayer) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every synapse of a conv layer as flat ``(pre, post, weight index)`` arrays, the index
+    flat into ``layer.weight``.
 
     Output ``(o, i, j)`` reads input ``(g * ci_g + c, i s0 + a - p0, j s1 + b - p1)`` through
     ``W[o, c, a, b]``, with ``g = o // (co / groups)``; taps falling in the padding are absent.
@@ -136,26 +156,31 @@ def conv_connections(layer: QuantizedLayer) -> tuple[np.ndarray, np.ndarray, np.
     ch = (o // co_g) * ci_g + c
     pre = (ch * h_in + y) * w_in + x
     post = (o * h_out + i) * w_out + j
-    weight = layer.weight[o, c, a, b]
-    return pre[inside].ravel(), post[inside].ravel(), weight[inside].ravel()
+    index = np.ravel_multi_index((o, c, a, b), layer.weight.shape)
+    return pre[inside].ravel(), post[inside].ravel(), index[inside].ravel()
 
 
-def connections(layer: QuantizedLayer) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every synapse of a layer as flat int64 ``(pre, post, weight)`` arrays, zeros kept out.
+def connections(layer: QuantizedLayer, with_delay: bool = False) -> tuple[np.ndarray, ...]:
+    """Every synapse of a layer as flat int64 ``(pre, post, weight)`` arrays, zeros kept out,
+    and with ``with_delay`` its delay as a fourth array.
 
     Sorted by ``(pre, post)`` so the order is deterministic.
     """
     if layer.kind == "conv":
-        pre, post, weight = conv_connections(layer)
+        pre, post, index = conv_synapse_index(layer)
     else:
         post, pre = np.meshgrid(np.arange(layer.weight.shape[0]), np.arange(layer.weight.shape[1]),
                                 indexing="ij")
-        pre, post, weight = pre.ravel(), post.ravel(), layer.weight.ravel()
-    keep = weight != 0
-    pre, post, weight = pre[keep], post[keep], weight[keep]
+        pre, post = pre.ravel(), post.ravel()
+        index = post * layer.weight.shape[1] + pre
+    keep = layer.weight.ravel()[index] != 0
+    pre, post, index = pre[keep], post[keep], index[keep]
     order = np.lexsort((post, pre))
-    return (pre[order].astype(np.int64), post[order].astype(np.int64),
-            weight[order].astype(np.int64))
+    pre, post, index = pre[order].astype(np.int64), post[order].astype(np.int64), index[order]
+    weight = layer.weight.ravel()[index].astype(np.int64)
+    if not with_delay:
+        return pre, post, weight
+    return pre, post, weight, layer.delays_of(np.unravel_index(index, layer.weight.shape))
 
 
 def dense_matrix(layer: QuantizedLayer) -> np.ndarray:

@@ -9,19 +9,20 @@ Per core ``(chip_id, core_id)``:
   per profile the decays, refractory delay and threshold profile; per threshold profile
   ``vthMant``; the core's ``vmin``/``vmax``.
 * :class:`SynapseTable`: synapse lists, CSR-packed. List ``L`` holds the synapses
-  ``offset[ptr[L]:ptr[L+1]]`` (compartment offset from the axon's base) and
-  ``weight[ptr[L]:ptr[L+1]]`` (mantissa), and has its own ``wgt_exp``, storage format,
-  delay bits and cost in words.
+  ``offset[ptr[L]:ptr[L+1]]`` (compartment offset from the axon's base),
+  ``weight[ptr[L]:ptr[L+1]]`` (mantissa) and ``delay[ptr[L]:ptr[L+1]]`` (synaptic delay in
+  steps), and has its own ``wgt_exp``, storage format, delay bits and cost in words.
 * :class:`InputAxonTable`: input axon ``a`` -> ``(list[a], base[a])``.
 * :class:`OutputAxonTable`: per compartment ``k`` the destinations
   ``(chip, core, axon)[ptr[k]:ptr[k+1]]``.
 
 Delivery (the semantics the reference simulator executes; every hop costs one step):
 a spike of compartment ``k`` at step ``t`` goes through each of ``k``'s output axons to
-``(chip', core', axon')`` and is integrated there at ``t + 1``:
+``(chip', core', axon')`` and is integrated there at ``t + 1 + D`` for a synapse of delay
+``D`` (Loihi's per-compartment accumulators of future steps):
 
-.. math:: q[b + o] \mathrel{+}= W \cdot 2^{6 + e_L}
-          \quad \text{for each } (o, W) \in L, \qquad (L, b) = \text{axon}'
+.. math:: q_{t + 1 + D}[b + o] \mathrel{+}= W \cdot 2^{6 + e_L}
+          \quad \text{for each } (o, W, D) \in L, \qquad (L, b) = \text{axon}'
 
 (``snncompiler.quant.synaptic_weight(W, e_L, weight_shift)``). Every arrival is integrated:
 two spikes reaching one axon in one step add the list twice. Several source compartments may
@@ -115,6 +116,8 @@ class SynapseTable:
         Per synapse: target compartment = axon base + offset.
     weight
         Per synapse: the weight mantissa ``W`` (zero weights may be stored to keep runs dense).
+    delay
+        Per synapse: the synaptic delay ``D`` in steps (below ``2^delay_bits`` of its list).
     wgt_exp
         Per list: the exponent ``e``; a synapse adds ``W * 2^(6 + e)``.
     storage
@@ -129,6 +132,7 @@ class SynapseTable:
     ptr: np.ndarray
     offset: np.ndarray
     weight: np.ndarray
+    delay: np.ndarray
     wgt_exp: np.ndarray
     storage: np.ndarray
     delay_bits: np.ndarray
@@ -302,6 +306,11 @@ def routes_of(event_map: EventMap) -> Routes:
     routes = Routes(event_map.offsets, event_map.chip, event_map.core, event_map.axon)
     return routes.reindexed(neuron_to_address(np.arange(event_map.n_addresses), event_map.height,
                                               event_map.width))
+
+
+def offsets(sizes: list[int]) -> np.ndarray:
+    """CSR pointers of consecutive ranges of ``sizes``: ``[0, s_0, s_0 + s_1, ...]`` (int64)."""
+    return np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)]).astype(np.int64)
 
 
 def expand_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:

@@ -8,7 +8,8 @@ reaches the output rows ``i`` of a row block ``[r_0, r_1)`` with tap
 ``a_0, a_0 - s, ...``. The row signature is ``(n_r, a_0)`` (just ``n_r`` when the weights do
 not depend on the kernel row, as in pooling); likewise for columns. The channel signature of
 input channel ``c`` in a channel block is the content of the weights it reaches
-``W[o_{lo}:o_{hi}, c - g c_g]`` (one signature for all channels of a pool). A pattern is
+``W[o_{lo}:o_{hi}, c - g c_g]`` and of their delays (one signature for all channels of a
+pool). A pattern is
 ``(channel sig, row sig, col sig, t_w, t_c)`` and holds the synapses
 
 .. math:: \text{offset} = (d_i t_w + d_j) t_c + d_o, \qquad
@@ -73,7 +74,8 @@ def _channel_entries(layer: QuantizedLayer, c0: int, c1: int, sig_ids: dict) -> 
         if hi <= lo:
             continue
         c_local = c - g * ci_g
-        key = (hi - lo, layer.weight[lo:hi, c_local].tobytes())
+        key = (hi - lo, layer.weight[lo:hi, c_local].tobytes(),
+               None if layer.delay is None else layer.delay[lo:hi, c_local].tobytes())
         rows.append((c, sig_ids.setdefault(key, len(sig_ids)), lo, hi - lo, c_local))
     return tuple(np.array(col, dtype=np.int64) for col in zip(*rows))
 
@@ -117,9 +119,10 @@ class _ConvBlocks:
     def of(cls, layer: QuantizedLayer, tiling: Tiling) -> _ConvBlocks:
         _, h_in, w_in = layer.in_shape
         kh, kw = layer.weight.shape[2:]
-        w = layer.weight
-        uniform_rows = bool(np.all(w == w[:, :, :1, :]))
-        uniform_cols = bool(np.all(w == w[:, :, :, :1]))
+        uniform_rows = uniform_cols = True
+        for w in (layer.weight,) if layer.delay is None else (layer.weight, layer.delay):
+            uniform_rows &= bool(np.all(w == w[:, :, :1, :]))
+            uniform_cols &= bool(np.all(w == w[:, :, :, :1]))
         ce, re, qe = tiling.channel_edges, tiling.row_edges, tiling.col_edges
         sig_ids: dict = {}
         chans, c_start = _stack([_channel_entries(layer, ce[b], ce[b + 1], sig_ids) for b in range(len(ce) - 1)])
@@ -189,7 +192,7 @@ def _conv_tiles_layout(layer: QuantizedLayer, tiling: Tiling, blocks: _ConvBlock
     c, r, q = kc[first], kr[first], kq[first]
     patterns = ConvPatterns(o_lo=chans[2, c], n_o=chans[3, c], c_local=chans[4, c], n_r=rows[3, r],
                             a0=rows[4, r], n_c=cols[3, q], b0=cols[4, q], t_w=t_w, t_c=t_c)
-    ptr, offset, _ = conv_synapses(layer, patterns, np.arange(first.size))
+    ptr, offset, _, _ = conv_synapses(layer, patterns, np.arange(first.size))
     _, words = fmt.best_storage(ptr, offset)
     return build_layout(pre, tile_of, pattern, base, words, cb.size, base_max, patterns)
 
@@ -222,8 +225,8 @@ def conv_tile_costs(layer: QuantizedLayer, tiling: Tiling, fmt: SynapseFormat, b
 
 
 def conv_synapses(layer: QuantizedLayer, patterns: ConvPatterns,
-                  ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """CSR ``(ptr, offset, weight)`` of the given conv patterns (module docstring)."""
+                  ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """CSR ``(ptr, offset, weight, delay)`` of the given conv patterns (module docstring)."""
     g = {k: getattr(patterns, k)[ids] for k in ConvPatterns.__dataclass_fields__}
     sizes = g["n_r"] * g["n_c"] * g["n_o"]
     ptr = np.concatenate(([0], np.cumsum(sizes))).astype(np.int64)
@@ -234,9 +237,9 @@ def conv_synapses(layer: QuantizedLayer, patterns: ConvPatterns,
     d_j = (f // rep["n_o"]) % rep["n_c"]
     d_i = f // (rep["n_o"] * rep["n_c"])
     offset = (d_i * rep["t_w"] + d_j) * rep["t_c"] + d_o
-    weight = layer.weight[rep["o_lo"] + d_o, rep["c_local"],
-                          rep["a0"] - d_i * layer.stride[0], rep["b0"] - d_j * layer.stride[1]]
-    return ptr, offset, weight.astype(np.int64)
+    index = (rep["o_lo"] + d_o, rep["c_local"], rep["a0"] - d_i * layer.stride[0],
+             rep["b0"] - d_j * layer.stride[1])
+    return ptr, offset, layer.weight[index].astype(np.int64), layer.delays_of(index)
 
 
 @dataclass(frozen=True, eq=False)
@@ -273,15 +276,16 @@ def dense_layout(layer: QuantizedLayer, tiling: Tiling, fmt: SynapseFormat, base
 
 
 def dense_synapses(layer: QuantizedLayer, tiling: Tiling, patterns: DensePatterns,
-                   ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """CSR ``(ptr, offset, weight, storage)`` of the given dense patterns."""
+                   ids: np.ndarray) -> tuple[np.ndarray, ...]:
+    """CSR ``(ptr, offset, weight, delay, storage)`` of the given dense patterns."""
     edges = np.asarray(tiling.channel_edges, np.int64)
     first, span, storage = patterns.first[ids], patterns.span[ids], patterns.storage[ids]
     owner = np.repeat(np.arange(ids.size), span)
     offset = expand_ranges(first, span)
     row = edges[patterns.tile[ids]][owner] + offset
-    weight = layer.weight[row, patterns.pre[ids][owner]].astype(np.int64)
+    index = (row, patterns.pre[ids][owner])
+    weight, delay = layer.weight[index].astype(np.int64), layer.delays_of(index)
     keep = (storage[owner] == FORMAT_DENSE) | (weight != 0)
     counts = np.bincount(owner[keep], minlength=ids.size)
     ptr = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
-    return ptr, offset[keep], weight[keep], storage
+    return ptr, offset[keep], weight[keep], delay[keep], storage

@@ -21,8 +21,12 @@ Pooling layers become grouped convolutions with uniform weight ``w0`` (``1/k^2``
 pooling); their scale is ``m / w0`` with ``m`` the largest even integer <= 254 (and >= 128)
 that makes ``theta S`` an integer, so the pool is represented exactly when possible.
 
+Synaptic delays (conv and dense layers) are integers already: they are kept as they are, and
+refused when off the target's range (Loihi 1: 0..62 steps); a layer whose delays are all zero
+has none.
+
 What cannot be represented (NaN/Inf weights, a decay off Loihi's range, a threshold or bias
-out of range, a refractory period too long) is reported for every layer at once in one
+out of range, a refractory period too long, a synaptic delay off its range) is reported for every layer at once in one
 :class:`~snncompiler.errors.QuantizationError`.
 """
 
@@ -100,6 +104,32 @@ def synapse_weights(syn: ir.Conv2d | ir.Linear | ir.AvgPool2d | ir.SumPool2d,
     w0 = 1.0 / (kh * kw) if isinstance(syn, ir.AvgPool2d) else 1.0
     weight = np.full((channels, 1, kh, kw), w0)
     return "conv", weight, {"stride": tuple(syn.stride), "padding": (0, 0), "groups": channels}
+
+
+def _synapse_delays(syn: ir.Conv2d | ir.Linear | ir.AvgPool2d | ir.SumPool2d, weight_shape: tuple[int, ...],
+                    regs: Registers, name: str, problems: list[str]) -> np.ndarray | None:
+    """The node's per-synapse delays as int64 (None when it has none or all are 0), checked
+    against the weight's shape and the target's ``synaptic_delay`` range."""
+    delay = getattr(syn, "delay", None)
+    if delay is None:
+        return None
+    delay = np.asarray(delay)
+    where = f"{name} ({type(syn).__name__})"
+    if delay.shape != tuple(weight_shape):
+        problems.append(f"{where}: delays have shape {delay.shape}, the weights {tuple(weight_shape)}; "
+                        "give one delay per weight")
+        return None
+    if not np.issubdtype(delay.dtype, np.integer) and not np.all(np.mod(delay, 1) == 0):
+        problems.append(f"{where}: delays must be whole numbers of steps")
+        return None
+    delay = delay.astype(np.int64)
+    rng = regs.synaptic_delay
+    bad = (delay < rng.min) | (delay > rng.max)
+    if bad.any():
+        problems.append(f"{where}: {int(bad.sum())} delays outside {rng.min}..{rng.max} steps "
+                        f"(found {int(delay.min())}..{int(delay.max())}); the chip cannot delay a synapse longer")
+        return None
+    return delay if delay.any() else None
 
 
 def _exact_pool_scale(w0: float, theta_gain: float, regs: Registers,
@@ -215,10 +245,13 @@ def quantize_layer(layer: ir.SpikingLayer, target: Target,
                                                      layer.neuron_name, problems)
     compartment = CompartmentParams(decay_u, decay_v, vth_mant, int(neuron.refractory_steps),
                                     bias_mant, bias_exp)
+    delay = _synapse_delays(layer.synapse, w_int.shape, regs, name, problems)
+    if delay is not None:  # a zero weight's delay means nothing: stored as 0
+        delay = np.where(w_int != 0, delay, 0) if np.any(delay[w_int != 0]) else None
     qlayer = QuantizedLayer(name=name, neuron_name=layer.neuron_name, op=type(layer.synapse).__name__,
                             kind=kind, source=layer.source, in_shape=layer.in_shape,
                             out_shape=layer.out_shape, weight=w_int, wgt_exp=exp,
-                            compartment=compartment, scale=scale, **geometry)
+                            compartment=compartment, scale=scale, delay=delay, **geometry)
     report = LayerReport(
         name=name, op=qlayer.op, scale=scale, wgt_exp=exp, vth_mant=vth_mant, decay_u=decay_u,
         decay_v=decay_v, bias_exp=bias_exp,

@@ -44,21 +44,23 @@ def source_routes(tables: Tables, layer_name: str) -> tuple[np.ndarray, np.ndarr
             np.concatenate(axon_all))
 
 
-def connections_from_tables(tables: Tables, layer_name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every synapse into a layer, rebuilt from the tables alone, as ``(pre, post, weight)``.
+def connections_from_tables(tables: Tables, layer_name: str,
+                            with_delay: bool = False) -> tuple[np.ndarray, ...]:
+    """Every synapse into a layer, rebuilt from the tables alone, as ``(pre, post, weight)``
+    and with ``with_delay`` a fourth array, the delays.
 
     Follows every route leaving the layer's source to its input axon, that axon's list and
     base, and each synapse's target compartment; keeps the targets that belong to the layer
-    (by the cores' compartment tables) and sums the mantissas per ``(pre, post)``. Zero sums
-    are dropped and the result is sorted by ``(pre, post)``: the same form as
-    :func:`snncompiler.ir.qgraph.connections`, so a wrong route, base, offset or weight shows
-    up as a difference.
+    (by the cores' compartment tables) and sums the mantissas per ``(pre, post, delay)``. Zero
+    sums are dropped and the result is sorted by ``(pre, post)``: the same form as
+    :func:`snncompiler.ir.qgraph.connections`, so a wrong route, base, offset, weight or delay
+    shows up as a difference (a pair reached at two delays gives two entries).
     """
     layer_id = tables.layer_index(layer_name)
     layer = tables.layers[layer_id]
     pre, chip, core, axon = source_routes(tables, layer_name)
     core_pos = tables.core_positions(chip, core)
-    pres, posts, weights = [], [], []
+    pres, posts, weights, delays = [], [], [], []
     for pos in np.unique(core_pos):
         tab = tables.cores[pos]
         sel = core_pos == pos
@@ -72,15 +74,19 @@ def connections_from_tables(tables: Tables, layer_name: str) -> tuple[np.ndarray
         posts.append(tab.compartments.neuron[target[mine]])
         pres.append(np.repeat(pre[sel], counts)[mine])
         weights.append(syn.weight[entry][mine])
+        delays.append(syn.delay[entry][mine])
     if not pres:
-        empty = np.zeros(0, np.int64)
-        return empty, empty, empty
-    pre_all, post_all, weight_all = (np.concatenate(x).astype(np.int64) for x in (pres, posts, weights))
-    key = pre_all * layer.n_neurons + post_all
+        return tuple(np.zeros(0, np.int64) for _ in range(4 if with_delay else 3))
+    pre_all, post_all, weight_all, delay_all = (np.concatenate(x).astype(np.int64)
+                                                for x in (pres, posts, weights, delays))
+    span = int(delay_all.max()) + 1 if delay_all.size else 1
+    key = (pre_all * layer.n_neurons + post_all) * span + delay_all
     uniq, inverse = np.unique(key, return_inverse=True)
     summed = np.bincount(inverse.ravel(), weight_all, uniq.size).astype(np.int64)
     keep = summed != 0
-    return uniq[keep] // layer.n_neurons, uniq[keep] % layer.n_neurons, summed[keep]
+    pair, delay = uniq[keep] // span, uniq[keep] % span
+    found = (pair // layer.n_neurons, pair % layer.n_neurons, summed[keep])
+    return found + (delay,) if with_delay else found
 
 
 def weights_from_tables(tables: Tables, layer_name: str) -> np.ndarray:

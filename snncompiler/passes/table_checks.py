@@ -8,11 +8,12 @@ the tables' contents and never trust a stored total. Per core: ``chip_id < n_chi
 n_compartments`` for its synapses, ``base <= axon_compartment_base_max``; then every resource
 of the hardware model within its limit (:data:`~snncompiler.ir.partitioning.RESOURCES`, with
 ``synapse_words`` recomputed by the run formula of :mod:`snncompiler.costs` and compared with
-the stored per-list words), weights legal for the mixed-sign mode, delay bits within range.
+the stored per-list words, each list at its own delay bits), weights legal for the mixed-sign
+mode, delay bits within range and every synapse's delay held by its list's delay bits.
 Every route (output axons, input routes, event map) must point at an existing core and one
 of its input axons, and the neuron address table must agree with the compartment tables both
 ways. Every register value (biases, decays, refractory delays, thresholds, voltage range,
-weights, weight exponents, storage formats, delay bits) must lie in the target's register range,
+weights, weight exponents, storage formats, delay bits, synaptic delays) must lie in the target's register range,
 in the tables (:func:`register_problems`) and in the quantized graph
 (:func:`qgraph_register_problems`) alike. All problems are collected, each naming the core (and
 its layers) or the table.
@@ -43,7 +44,10 @@ def _limit_problems(core: CoreTables, target: Target, where: str) -> list[str]:
     """Every resource within its limit, synapse words recomputed (valid CSR lists assumed)."""
     limits, regs = target.chip.core, target.chip.registers
     syn, comp = core.synapses, core.compartments
-    words = SynapseFormat.of(target).csr_words(syn.ptr, syn.offset, syn.storage)
+    words = np.zeros(syn.n_lists, np.int64)
+    for bits in np.unique(syn.delay_bits).tolist():  # each list costs its own delay bits
+        mine = syn.delay_bits == bits
+        words[mine] = SynapseFormat.of(target, bits).csr_words(syn.ptr, syn.offset, syn.storage)[mine]
     used = {"compartments": (comp.n_compartments, limits.compartments),
             "input_axons": (core.input_axons.n_axons, limits.input_axons),
             "output_axons": (core.output_axons.n_entries, limits.output_axons),
@@ -61,6 +65,10 @@ def _limit_problems(core: CoreTables, target: Target, where: str) -> list[str]:
         problems.append(f"{where}: {int(illegal.sum())} weights outside the legal mixed-sign range")
     if np.any(syn.delay_bits > limits.synapse_delay_bits_max):
         problems.append(f"{where}: delay bits above {limits.synapse_delay_bits_max}")
+    held = syn.delay >> np.repeat(np.clip(syn.delay_bits, 0, 62), np.diff(syn.ptr))
+    if np.any(held != 0):
+        problems.append(f"{where}: {int(np.count_nonzero(held))} synapse delays do not fit "
+                        "their list's delay bits")
     return problems
 
 
@@ -90,6 +98,8 @@ def _compartment_problems(core: CoreTables, tables: Tables, where: str) -> list[
 def _synapse_problems(core: CoreTables, target: Target, where: str) -> list[str]:
     syn, axons = core.synapses, core.input_axons
     problems = _csr_problems(syn.ptr, syn.offset.size, f"{where} synapse lists")
+    if syn.weight.size != syn.offset.size or syn.delay.size != syn.offset.size:
+        problems.append(f"{where}: synapse offset, weight and delay arrays differ in length")
     if problems:
         return problems
     if _out_of(axons.list, 0, syn.n_lists):
@@ -225,7 +235,8 @@ def register_problems(tables: Tables, target: Target) -> list[str]:
             "vmin/vmax": (np.array([comp.vmin, comp.vmax]), regs.voltage),
             "synapse weight": (syn.weight, _weight_range(target)),
             "wgt_exp": (syn.wgt_exp, regs.weight_exponent),
-            "storage format": (syn.storage, storage), "delay_bits": (syn.delay_bits, delay_bits)})
+            "storage format": (syn.storage, storage), "delay_bits": (syn.delay_bits, delay_bits),
+            "synaptic delay": (syn.delay, regs.synaptic_delay)})
         if comp.vmin > 0 or comp.vmax < 0:
             problems.append(f"{where}: voltage range {comp.vmin}..{comp.vmax} does not hold 0")
     return problems
@@ -245,5 +256,6 @@ def qgraph_register_problems(qgraph: QuantizedGraph, target: Target) -> list[str
             "decay_u": (np.array([comp.decay_u]), regs.decay_u),
             "decay_v": (np.array([comp.decay_v]), regs.decay_v),
             "refract_delay": (np.array([comp.refract_delay]), regs.refract_delay),
-            "vth_mant": (np.array([comp.vth_mant]), regs.vth_mant)})
+            "vth_mant": (np.array([comp.vth_mant]), regs.vth_mant),
+            "synaptic delay": (np.zeros(0) if layer.delay is None else layer.delay, regs.synaptic_delay)})
     return problems

@@ -65,16 +65,16 @@ def _piece_lists(layer: QuantizedLayer, index: int, lp: LayerPartition, tile: in
     mine = layout.lists_of(tile)
     ids = layout.list_pattern[mine]
     if layer.kind == "dense":
-        ptr, offset, weight, storage = dense_synapses(layer, lp.tiling, layout.patterns, ids)
+        ptr, offset, weight, delay, storage = dense_synapses(layer, lp.tiling, layout.patterns, ids)
         lengths, words = np.diff(ptr), fmt.csr_words(ptr, offset, storage)
     else:
         key = (index, ids.tobytes())
         if key not in cache:
-            ptr, offset, weight = conv_synapses(layer, layout.patterns, ids)
-            cache[key] = (np.diff(ptr), offset, weight, *fmt.best_storage(ptr, offset))
-        lengths, offset, weight, storage, words = cache[key]
+            ptr, offset, weight, delay = conv_synapses(layer, layout.patterns, ids)
+            cache[key] = (np.diff(ptr), offset, weight, delay, *fmt.best_storage(ptr, offset))
+        lengths, offset, weight, delay, storage, words = cache[key]
     offset = offset + np.repeat(layout.list_shift[mine] + shift0, lengths)
-    return lengths, offset, weight, storage, words
+    return lengths, offset, weight, delay, storage, words
 
 
 def _routes(placement: Placement, slots: _PieceSlots, source: str) -> tuple[np.ndarray, ...]:
@@ -133,24 +133,29 @@ def _compartments(qgraph: QuantizedGraph, placement: Placement, members: tuple[i
         threshold_vth_mant=thresholds.astype(np.int64), vmin=qgraph.vmin, vmax=qgraph.vmax)
 
 
-def _synapses_and_axons(qgraph, placement, members, slots, fmt,
+def _synapses_and_axons(qgraph, placement, members, slots, target: Target,
                         cache: _ListCache) -> tuple[SynapseTable, InputAxonTable]:
+    """A core's synapse table and input axons; a list's format (its delay bits) is its layer's."""
     parts = placement.partitioning
     lists, axon_list, axon_base = [], [], []
     for p in members:
         piece = parts.pieces[p]
         lp = parts.layers[piece.layer_index]
-        lists.append(_piece_lists(qgraph.layers[piece.layer_index], piece.layer_index, lp, piece.tile,
-                                  int(slots.compartment[p]), fmt, cache))
+        layer = qgraph.layers[piece.layer_index]
+        fmt = SynapseFormat.of(target, layer.delay_bits)
+        lists.append(_piece_lists(layer, piece.layer_index, lp, piece.tile, int(slots.compartment[p]),
+                                  fmt, cache))
         mine = lp.layout.axons_of(piece.tile)
         first_list = np.searchsorted(lp.layout.list_tile, piece.tile)
         axon_list.append(lp.layout.axon_list[mine] - first_list + slots.list[p])
         axon_base.append(lp.layout.axon_base[mine])
-        lists[-1] = lists[-1] + (np.full(lists[-1][0].size, qgraph.layers[piece.layer_index].wgt_exp),)
-    lengths, offset, weight, storage, words, wgt_exp = (np.concatenate(c).astype(np.int64) for c in zip(*lists))
+        n_lists = lists[-1][0].size
+        lists[-1] = lists[-1] + (np.full(n_lists, layer.wgt_exp), np.full(n_lists, fmt.delay_bits))
+    lengths, offset, weight, delay, storage, words, wgt_exp, delay_bits = (
+        np.concatenate(c).astype(np.int64) for c in zip(*lists))
     ptr = np.concatenate(([0], np.cumsum(lengths))).astype(np.int64)
-    table = SynapseTable(ptr=ptr, offset=offset, weight=weight, wgt_exp=wgt_exp, storage=storage,
-                         delay_bits=np.full(lengths.size, fmt.delay_bits, dtype=np.int64), words=words)
+    table = SynapseTable(ptr=ptr, offset=offset, weight=weight, delay=delay, wgt_exp=wgt_exp,
+                         storage=storage, delay_bits=delay_bits, words=words)
     return table, InputAxonTable(np.concatenate(axon_list).astype(np.int64),
                                  np.concatenate(axon_base).astype(np.int64))
 
@@ -158,7 +163,6 @@ def _synapses_and_axons(qgraph, placement, members, slots, fmt,
 def build_tables(qgraph: QuantizedGraph, placement: Placement, target: Target) -> Tables:
     """The tables of every placed core plus the global address tables (module docstring)."""
     parts = placement.partitioning
-    fmt = SynapseFormat.of(target)
     slots = _slots(placement)
     addresses = []
     for index, layer in enumerate(qgraph.layers):
@@ -172,7 +176,7 @@ def build_tables(qgraph: QuantizedGraph, placement: Placement, target: Target) -
     biases = [layer.compartment.bias_for(layer.n_neurons) for layer in qgraph.layers]
     for c in parts.cores:
         comps = _compartments(qgraph, placement, c.pieces, by_compartment, biases)
-        synapses, axons = _synapses_and_axons(qgraph, placement, c.pieces, slots, fmt, lists)
+        synapses, axons = _synapses_and_axons(qgraph, placement, c.pieces, slots, target, lists)
         cores.append((int(placement.chip[c.index]), int(placement.core[c.index]), comps, synapses, axons))
     tables = _with_output_axons(qgraph, placement, slots, addresses, cores)
     pre, chip, core, axon = _routes(placement, slots, qgraph.input_name)

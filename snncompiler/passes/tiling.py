@@ -44,7 +44,7 @@ def core_limits(target: Target) -> dict[str, int]:
 
 def layer_layout(layer: QuantizedLayer, tiling: Tiling, target: Target) -> AxonLayout:
     """The axon layout of ``layer`` cut by ``tiling`` on ``target``."""
-    fmt, base_max = SynapseFormat.of(target), target.chip.core.axon_compartment_base_max
+    fmt, base_max = SynapseFormat.of(target, layer.delay_bits), target.chip.core.axon_compartment_base_max
     build = dense_layout if layer.kind == "dense" else conv_layout
     return build(layer, tiling, fmt, base_max)
 
@@ -138,7 +138,8 @@ class TilingEvaluator:
         if layer.kind == "dense":
             return TileCosts.of_layout(self.layout(index, tiling), self.qgraph.source_size(layer))
         core = self.target.chip.core
-        return conv_tile_costs(layer, tiling, SynapseFormat.of(self.target), core.axon_compartment_base_max)
+        return conv_tile_costs(layer, tiling, SynapseFormat.of(self.target, layer.delay_bits),
+                               core.axon_compartment_base_max)
 
     def choice(self, index: int, tiling: Tiling, fanout: Fanout) -> TilingChoice:
         """The tiling's usage and score given the layer's fanout, cached by what fixes both."""

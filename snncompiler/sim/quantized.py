@@ -2,10 +2,11 @@
 input spikes with exactly Loihi 1's arithmetic, vectorized over batch and neurons.
 
 It works layer by layer over the whole run (the graph is a feed-forward chain): the synaptic
-input of every step is one batched convolution or matrix product, computed in float64 on
-integer values below 2^53 and therefore exact, then shifted one step later (a spike emitted, or
-an input event injected, at step ``t`` is integrated at ``t + 1``) and wrapped to the chip's
-``input_bits``; the compartments then advance step by step with
+input of every step is one batched convolution or matrix product (one per distinct synaptic
+delay), computed in float64 on integer values below 2^53 and therefore exact, then shifted one
+step later (a spike emitted, or an input event injected, at step ``t`` is integrated at
+``t + 1``, and ``d`` steps later still through a synapse of delay ``d``) and wrapped to the
+chip's ``input_bits``; the compartments then advance step by step with
 :func:`~snncompiler.sim.compartment.compartment_step`.
 
 This simulator reads the quantized graph, not the emitted tables: it is the oracle the
@@ -71,22 +72,29 @@ def with_drain(input_spikes: np.ndarray, n_drain_steps: int) -> np.ndarray:
 
 def synaptic_input(layer: QuantizedLayer, source_spikes: np.ndarray, weight_shift: int,
                    input_bits: int) -> np.ndarray:
-    r"""The chip's ``q`` for every step: sources' spikes of step ``t-1`` through the synapses.
+    r"""The chip's ``q`` for every step: sources' spikes through the synapses, one step late
+    plus each synapse's delay :math:`D_{ij}` (0 without delays).
 
-    .. math:: q[t] = \mathrm{wrap}\Big(\sum_j W_{ij} 2^{6+e} s_j[t-1]\Big), \quad q[0] = 0
+    .. math:: q[t] = \mathrm{wrap}\Big(\sum_j W_{ij} 2^{6+e} s_j[t-1-D_{ij}]\Big), \quad s[t < 0] = 0
 
-    ``source_spikes`` is ``[T, B, n_source]``; returns int64 ``[T, B, n_neurons]``.
+    ``source_spikes`` is ``[T, B, n_source]``; returns int64 ``[T, B, n_neurons]``. The sum
+    is formed per distinct delay (wrapping is modular, so wrapping the total is the chip's
+    wrap of its per-delay accumulators' sum).
     """
     steps, batch = source_spikes.shape[:2]
     weight = synaptic_weight(layer.weight, layer.wgt_exp, weight_shift).astype(np.float64)
-    x = source_spikes[:-1].astype(np.float64)
-    if layer.kind == "conv":
-        x = x.reshape((steps - 1) * batch, *layer.in_shape)
-        y = conv2d(x, weight, layer.stride, layer.padding, layer.groups)
-    else:
-        y = x.reshape((steps - 1) * batch, -1) @ weight.T
-    y = np.rint(y.reshape(steps - 1, batch, layer.n_neurons)).astype(np.int64)
-    q = np.concatenate([np.zeros((1, batch, layer.n_neurons), np.int64), y], axis=0)
+    q = np.zeros((steps, batch, layer.n_neurons), np.int64)
+    for d in ([0] if layer.delay is None else np.unique(layer.delay).tolist()):
+        n = steps - 1 - d  # the steps whose spikes arrive within the run
+        if n <= 0:
+            continue
+        w = weight if layer.delay is None else weight * (layer.delay == d)
+        x = source_spikes[:n].astype(np.float64)
+        if layer.kind == "conv":
+            y = conv2d(x.reshape(n * batch, *layer.in_shape), w, layer.stride, layer.padding, layer.groups)
+        else:
+            y = x.reshape(n * batch, -1) @ w.T
+        q[1 + d:] += np.rint(y.reshape(n, batch, layer.n_neurons)).astype(np.int64)
     return wrap_signed(q, input_bits)
 
 

@@ -4,7 +4,8 @@ It is the chip's stand-in. It never reads the graph the tables came from: input 
 event addresses) go through ``Tables.input_routes`` (or ``Tables.event_map``) to input axons,
 each axon's synapse list is added at its base, the compartments advance with Loihi 1
 arithmetic (DESIGN section 3), and every spike leaves through its compartment's output
-axons, arriving one step later. A wrong table therefore shows up as a wrong spike.
+axons, arriving one step later (and through a synapse of delay ``d``, ``d`` steps later
+still). A wrong table therefore shows up as a wrong spike.
 
 At load (:func:`load_program`) the tables are flattened into global index spaces and
 checked (:mod:`snncompiler.sim.reference_flat`); the per-step work
@@ -21,18 +22,21 @@ import numpy as np
 
 from snncompiler.errors import ArtifactError, SimulationInputError
 from snncompiler.sim.quantized import check_input_spikes
-from snncompiler.sim.reference_flat import FlatNetwork, global_axons, offsets, flatten
+from snncompiler.sim.delay_rows import split_routes
+from snncompiler.sim.reference_flat import FlatNetwork, flatten, global_axons
 from snncompiler.sim.reference_kernel import COUNTER_NAMES, run_sample
-from snncompiler.ir.tables import Routes, Tables
+from snncompiler.ir.tables import Routes, Tables, offsets
 from snncompiler.target import Target
 
 
 @dataclass(frozen=True, eq=False)
 class GlobalRoutes:
-    """Sources (input neurons or input addresses) -> global input axons, CSR."""
+    """Sources (input neurons or input addresses) -> the kernel's axon rows, CSR, and each
+    source's route entries in the tables (``messages``: what one arrival sends on the chip)."""
 
     ptr: np.ndarray
     axon: np.ndarray
+    messages: np.ndarray
 
     @property
     def n_sources(self) -> int:
@@ -97,9 +101,12 @@ class ReferenceRun:
         return self.spikes[self.output_name].sum(axis=0, dtype=np.int64)
 
 
-def _source_routes(tables: Tables, axon_offset: np.ndarray, routes: Routes, where: str) -> GlobalRoutes:
+def _source_routes(tables: Tables, axon_offset: np.ndarray, routes: Routes, net: FlatNetwork,
+                   where: str) -> GlobalRoutes:
+    """Routes of input sources to the kernel's axon rows (one per delay of an axon's list)."""
     axon, _ = global_axons(tables, axon_offset, routes.chip, routes.core, routes.axon, where)
-    return GlobalRoutes(ptr=np.asarray(routes.ptr, np.int64), axon=axon)
+    ptr, rows = split_routes(routes.ptr, axon, net.axon_split)
+    return GlobalRoutes(ptr=ptr, axon=rows, messages=np.diff(np.asarray(routes.ptr, np.int64)))
 
 
 def _layer_compartments(tables: Tables, comp_offset: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -152,12 +159,12 @@ def load_program(tables: Tables, target: Target, join_routes: bool = True) -> Re
                   join_routes)
     em = tables.event_map
     event_routes = None if em is None else _source_routes(
-        tables, axon_offset, Routes(em.offsets, em.chip, em.core, em.axon), "event map")
+        tables, axon_offset, Routes(em.offsets, em.chip, em.core, em.axon), net, "event map")
     return ReferenceProgram(
         tables=tables, target=target, net=net, comp_offset=comp_offset,
         layer_compartments=layer_compartments, compartment_layer=compartment_layer,
         compartment_neuron=compartment_neuron,
-        input_routes=_source_routes(tables, axon_offset, tables.input_routes, "input routes"),
+        input_routes=_source_routes(tables, axon_offset, tables.input_routes, net, "input routes"),
         event_routes=event_routes)
 
 
@@ -200,7 +207,7 @@ def _execute(program: ReferenceProgram, stimuli: list[Stimulus], routes: GlobalR
     spiked = np.zeros((n_steps, batch, sum(sizes)), np.uint8)
     for b, stim in enumerate(stimuli):
         run_sample(n_steps, stim.ptr, stim.source, stim.count, routes.ptr, routes.axon,
-                   program.net, (regs.decay_bits, regs.input_bits, regs.current_bits),
+                   routes.messages, program.net, (regs.decay_bits, regs.input_bits, regs.current_bits),
                    counters, core_work[b], spiked[:, b])
     first = offsets(sizes)
     spikes = {layer.name: spiked[:, :, first[i]:first[i + 1]]

@@ -15,6 +15,9 @@ its spike is one message (:func:`_join_routes`); joined axons are numbered after
 tables' axons. Profiles become constants of *segments*, runs of compartments within a
 kernel block that share them (:mod:`snncompiler.quant`, :func:`_segments`). The kernel is
 memory-bound, so every array is as narrow as its values allow.
+
+Synaptic delays: lists are split by delay and axons into one *row* per delay
+(:mod:`.delay_rows`); ``axon_table`` has one row per such row, and routes name rows.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import numpy as np
 
 from snncompiler.errors import ArtifactError
 from snncompiler.quant import bias_value, current_multiplier, synaptic_weight, voltage_multiplier
+from snncompiler.sim.delay_rows import ring_geometry, split_by_delay, split_routes
 from snncompiler.sim.energy import mesh_hops
 from snncompiler.sim.reference_kernel import (AXON_BASE, AXON_FIRST_HI, AXON_RUN_HI,
                                               AXON_RUN_LO, AXON_SHIFT, AXON_SYN_HI,
@@ -33,7 +37,7 @@ from snncompiler.sim.reference_kernel import (AXON_BASE, AXON_FIRST_HI, AXON_RUN
                                               SEG_BIAS, SEG_CORE, SEG_FIRST, SEG_MULT_U,
                                               SEG_MULT_V, SEG_REFRACT, SEG_SIZE, SEG_THRESHOLD,
                                               SEG_VMAX, SEG_VMIN)
-from snncompiler.ir.tables import Tables
+from snncompiler.ir.tables import Tables, offsets
 from snncompiler.target import Target
 
 #: The flat arrays the kernel reads: ``axon_table`` (columns ``AXON_*`` of
@@ -46,14 +50,14 @@ from snncompiler.target import Target
 #: layers' neurons numbered one after the other, -1 for a compartment no neuron names). Its
 #: other constants are per *segment* (:func:`_segments`). A *joined* axon's parts are
 #: ``part_*[part_ptr[a]:part_ptr[a + 1]]`` (:func:`_join_routes`; empty for the others).
+#: ``axon_delay``: per row of ``axon_table``, the delay of its synapses; ``axon_split``: the
+#: rows of each tables axon; ``ring_slots``, ``ring_stride``: the accumulator ring
+#: (:mod:`.delay_rows`).
 FlatNetwork = namedtuple("FlatNetwork", (
     "axon_table", "run", "syn_weight", "out_ptr", "out_axon", "spike_cost",
     "refract", "always_active", "comp_core", "comp_neuron", "segment", "block_segments",
-    "part_ptr", "part_target", "part_size", "part_core"))
-
-
-def offsets(sizes: list[int]) -> np.ndarray:
-    return np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)]).astype(np.int64)
+    "part_ptr", "part_target", "part_size", "part_core", "axon_delay", "axon_split",
+    "ring_slots", "ring_stride"))
 
 
 def global_axons(tables: Tables, axon_offset: np.ndarray, chip: np.ndarray, core: np.ndarray,
@@ -76,7 +80,7 @@ def _synapse_arrays(tables: Tables, comp_offset: np.ndarray) -> dict[str, np.nda
     """Global axon/list/synapse arrays with targets checked to stay inside their core."""
     shift = tables.weight_shift
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (
-        "axon_list", "axon_base", "list_ptr", "offset", "weight")}
+        "axon_list", "axon_base", "list_ptr", "offset", "weight", "delay")}
     n_syn = n_lists_before = 0
     for pos, core in enumerate(tables.cores):
         syn, ax = core.synapses, core.input_axons
@@ -102,6 +106,7 @@ def _synapse_arrays(tables: Tables, comp_offset: np.ndarray) -> dict[str, np.nda
         parts["axon_base"].append(comp_offset[pos] + ax.base)
         parts["list_ptr"].append(syn.ptr[:-1] + n_syn)
         parts["offset"].append(syn.offset)
+        parts["delay"].append(syn.delay)
         n_syn += syn.weight.size
         n_lists_before += n_lists
     parts["list_ptr"].append(np.array([n_syn], np.int64))
@@ -211,8 +216,8 @@ def _join_routes(axons: dict[str, np.ndarray], routes: dict[str, np.ndarray],
                  comp_core: np.ndarray, enabled: bool = True) -> dict[str, np.ndarray]:
     r"""One message per spike where a compartment's output axons can be *joined*.
 
-    A compartment whose output axons (two or more) each have a list of one run, all with the
-    same shift, gets one joined axon instead: a new row of ``axon_table`` whose values are
+    A compartment whose output axons (two or more rows) each have a list of one run, all with
+    the same shift and delay, gets one joined axon instead: a new row of ``axon_table`` whose values are
     theirs one after the other (a copy at the end of ``syn_weight``) and whose *parts* are
     their runs, part ``i`` adding ``part_size[i]`` values to the compartments from
     ``part_target[i]`` on, in core ``part_core[i]``. A layer split over several cores is so:
@@ -222,7 +227,7 @@ def _join_routes(axons: dict[str, np.ndarray], routes: dict[str, np.ndarray],
     the chip is unchanged: its messages and hops come from the original routes
     (``spike_cost``), its synaptic operations are counted per part's core.
     """
-    table, weight = axons["axon_table"].astype(np.int64), axons["syn_weight"]
+    table, weight, axon_delay = axons["axon_table"].astype(np.int64), axons["syn_weight"], axons["axon_delay"]
     out_ptr, out_axon = routes["out_ptr"].astype(np.int64), routes["out_axon"].astype(np.int64)
     n_axons, n_comp = table.shape[0], out_ptr.size - 1
     n_out = np.diff(out_ptr)
@@ -230,11 +235,13 @@ def _join_routes(axons: dict[str, np.ndarray], routes: dict[str, np.ndarray],
     row = table[out_axon]
     length = row[:, AXON_SYN_HI] - row[:, AXON_SYN_LO]
     single = (row[:, AXON_RUN_LO] >= row[:, AXON_RUN_HI]) & (length > 0)
-    shift_min = np.full(n_comp, np.iinfo(np.int64).max)
-    shift_max = np.full(n_comp, -1)
-    np.minimum.at(shift_min, owner, row[:, AXON_SHIFT])
-    np.maximum.at(shift_max, owner, row[:, AXON_SHIFT])
-    joined = (enabled & (n_out > 1) & (shift_min == shift_max)
+    same = np.ones(n_comp, bool)
+    for values in (row[:, AXON_SHIFT], axon_delay[out_axon].astype(np.int64)):
+        low, high = np.full(n_comp, np.iinfo(np.int64).max), np.full(n_comp, -1)
+        np.minimum.at(low, owner, values)
+        np.maximum.at(high, owner, values)
+        same &= low == high
+    joined = (enabled & (n_out > 1) & same
               & (np.bincount(owner, weights=~single, minlength=n_comp) == 0))
     mine = joined[owner]  # the route entries that a joined axon replaces, in route order
     comp = np.flatnonzero(joined)
@@ -259,6 +266,7 @@ def _join_routes(axons: dict[str, np.ndarray], routes: dict[str, np.ndarray],
     n_parts[n_axons:] = n_out[comp]
     targets = row[mine, AXON_TARGET]
     return {"axon_table": _narrow(np.concatenate([table, new])), "run": axons["run"],
+            "axon_delay": _narrow(np.concatenate([axon_delay, axon_delay[out_axon[first]]])),
             "syn_weight": np.concatenate([weight, weight[copy]]),  # already narrow
             "out_ptr": _narrow(new_ptr), "out_axon": _narrow(new_axon),
             "spike_cost": routes["spike_cost"], "part_ptr": _narrow(offsets(n_parts.tolist())),
@@ -332,14 +340,19 @@ def flatten(tables: Tables, target: Target, comp_offset: np.ndarray, axon_offset
     ``join_routes=False`` keeps every route as it is (:func:`_join_routes`: the same results,
     more messages), for comparing the two."""
     _check_int32_state(tables, target)
-    arrays = _synapse_arrays(tables, comp_offset)
+    arrays = split_by_delay(_synapse_arrays(tables, comp_offset))
     constants = _compartment_arrays(tables, target)
     segments = _segments(constants)
     constants["comp_neuron"] = _neuron_index(compartment_layer, compartment_neuron,
                                              [layer.n_neurons for layer in tables.layers])
-    return FlatNetwork(**_join_routes(_axon_arrays(arrays),
-                                      _output_routes(tables, target, axon_offset),
-                                      constants["comp_core"], join_routes),
+    routes = _output_routes(tables, target, axon_offset)
+    out_ptr, out_axon = split_routes(routes["out_ptr"], routes["out_axon"], arrays["axon_split"])
+    routes.update(out_ptr=_narrow(out_ptr), out_axon=_narrow(out_axon))
+    axons = _axon_arrays(arrays)
+    axons["axon_delay"] = _narrow(arrays["axon_delay"])
+    slots, stride = ring_geometry(int(comp_offset[-1]), int(arrays["axon_delay"].max(initial=0)))
+    return FlatNetwork(**_join_routes(axons, routes, constants["comp_core"], join_routes),
                        **{k: _narrow(constants[k]) for k in ("refract", "always_active", "comp_core",
                                                           "comp_neuron")},
-                       **segments)
+                       **segments, axon_split=arrays["axon_split"], ring_slots=slots,
+                       ring_stride=stride)

@@ -15,9 +15,8 @@ At each step ``t``:
    contiguous, vectorized slice addition. Then, per block a run reaches, the bits of the
    compartments it reached are set in the block's *hit* word and the block in ``pending``:
    no per-synapse bookkeeping. A run of at most ``SHORT_RUN`` compartments (nearly all of
-   DodgeNet's) reaches at most three blocks, and sets their words without a branch
-   (:func:`_short_run_blocks`): the branches of a loop over a varying number of blocks were
-   mispredicted often enough to cost 5% of an inference. A *joined* axon (one message for
+   DodgeNet's) sets its three blocks' words without a branch (:func:`_short_run_blocks`: a
+   loop's mispredicted branches cost 5% of an inference). A *joined* axon (one message for
    a compartment whose output axons were each one run: a layer split over cores,
    ``reference_flat._join_routes``) adds its values, stored in a row, as its *parts* in
    turn, each counted on its own core: DodgeNet's fc1 input is one message of 512 values
@@ -36,6 +35,9 @@ At each step ``t``:
    clip range or threshold for which rest is not a fixed point); a block holding a live
    compartment is pending again for ``t + 1``.
 
+**Synaptic delays**: ``q``, ``hit``, ``pending`` are rings (:mod:`.delay_rows`); step ``t``
+works in slot ``t mod ring_slots``, a message of delay ``d`` goes to ``(t + d) mod ring_slots``.
+
 A compartment at rest with no input is never touched by steps 2-4 unless a block neighbour
 is active, so the cost is proportional to synapses traversed plus the compartments of the
 active blocks: activity, not network size times steps, and the result is bit-exact.
@@ -50,9 +52,8 @@ after its wrap to ``current_bits`` plus sign (checked ``<= 30``), ``v`` after it
 refractory count is at most ``refractDelay`` (stored in the type of ``net.refract``, which
 holds every delay); products such as ``u * mult_u`` are formed in int64 in :func:`advance`.
 
-**Memory traffic** sets the speed (every step streams the lists of its messages): all
-load-time arrays are in the narrowest integer type that holds them (``reference_flat``),
-synapse values int8 for DodgeNet, axon rows 32 bytes.
+**Memory traffic** sets the speed: all load-time arrays are in the narrowest integer type
+that holds them (``reference_flat``), synapse values int8 for DodgeNet, axon rows 32 bytes.
 
 Counters are accumulated into ``counters`` at the ``C_*`` positions (messages and hops per
 spike come precomputed per compartment in ``net.spike_cost``); per step and core, synaptic
@@ -133,8 +134,9 @@ def advance(u, v, r, q, mult_u, mult_v, bias, threshold, refract, vmin, vmax,
 
 
 @njit(cache=True)
-def deliver(n_messages, message_axon, message_count, net, q, hit, pending, core_step):
-    """Add each message's axon list ``count`` times into ``q`` (module docstring, step 2).
+def deliver(n_messages, message_axon, message_count, net, q, hit, pending, core_step, slot):
+    """Add each message's axon list ``count`` times into ``q`` (module docstring, step 2),
+    in ring slot ``(slot + d) mod ring_slots`` for the row's delay ``d``.
 
     All work happens in this one loop over local arrays: a numba call taking arrays, or a
     view, costs reference counting per message (:func:`_add_run` is inlined). An axon's
@@ -144,25 +146,28 @@ def deliver(n_messages, message_axon, message_count, net, q, hit, pending, core_
     table, run, syn_weight, comp_core = net.axon_table, net.run, net.syn_weight, net.comp_core
     part_ptr, part_target, part_size, part_core = (net.part_ptr, net.part_target, net.part_size,
                                                    net.part_core)
+    axon_delay, n_slots, stride = net.axon_delay, net.ring_slots, np.uint64(net.ring_stride)
     for m in range(n_messages):
         axon, k = message_axon[m], message_count[m]
         syn_lo, target = table[axon, AXON_SYN_LO], table[axon, AXON_TARGET]
         scale = k << table[axon, AXON_SHIFT]
+        ring = np.uint64((slot + axon_delay[axon]) % n_slots) * stride
         if part_ptr[axon] < part_ptr[axon + 1]:  # a joined axon: its parts, values in a row
             first_w = np.uint64(syn_lo)
             for p in range(part_ptr[axon], part_ptr[axon + 1]):
                 size = np.uint64(part_size[p])
                 core_step[part_core[p], 0] += k * np.int64(size)
-                _add_run(q, hit, pending, syn_weight, scale, np.uint64(part_target[p]), first_w, size)
+                _add_run(q, hit, pending, syn_weight, scale, ring + np.uint64(part_target[p]),
+                         first_w, size)
                 first_w += size
             continue
         core_step[comp_core[target], 0] += k * (table[axon, AXON_SYN_HI] - syn_lo)
-        _add_run(q, hit, pending, syn_weight, scale, np.uint64(target), np.uint64(syn_lo),
+        _add_run(q, hit, pending, syn_weight, scale, ring + np.uint64(target), np.uint64(syn_lo),
                  np.uint64(table[axon, AXON_FIRST_HI] - syn_lo))
-        base = table[axon, AXON_BASE]
+        base = ring + np.uint64(table[axon, AXON_BASE])
         for j in range(table[axon, AXON_RUN_LO], table[axon, AXON_RUN_HI]):
             first_w = run[j, RUN_SYNAPSE]
-            _add_run(q, hit, pending, syn_weight, scale, np.uint64(base + run[j, RUN_OFFSET]),
+            _add_run(q, hit, pending, syn_weight, scale, base + np.uint64(run[j, RUN_OFFSET]),
                      np.uint64(first_w), np.uint64(run[j + 1, RUN_SYNAPSE] - first_w))
 
 
@@ -210,30 +215,35 @@ def _low_bits(n):
 
 
 @njit(cache=True)
-def advance_blocks(net, state, regs, pending, spikes, core_step):
-    """Advance the pending blocks one step (module docstring, steps 3-4); returns
-    ``(n_spikes, n_updates)`` with ``spikes[:n_spikes]`` the compartments that spiked.
+def advance_blocks(net, state, regs, pending, spikes, core_step, slot):
+    """Advance the pending blocks of ring slot ``slot`` one step (module docstring, steps
+    3-4); returns ``(n_spikes, n_updates)`` with ``spikes[:n_spikes]`` the compartments that
+    spiked.
 
     ``state`` is ``(uv, r, q, live, hit)``, ``uv`` the packed ``u`` and ``v`` (:func:`_pack`),
-    the last two one bit per compartment, a word per block; ``pending`` ends holding the
-    blocks of the live compartments (each word is read and cleared before its blocks set
-    bits for ``t + 1``). A block is a few *segments* (``net.segment``, columns ``SEG_*``):
-    runs of compartments that share all constants and a core, so the inner loop reads its
-    constants as scalars.
+    ``live`` one bit per compartment, a word per block; ``q``, ``hit``, ``pending`` are rings
+    (module docstring): this step's slot is read and cleared, the blocks of the live
+    compartments set pending in the next slot. A block is a few *segments*
+    (``net.segment``, columns ``SEG_*``): runs of compartments that share all constants and
+    a core, so the inner loop reads its constants as scalars.
     """
     uv, r, q, live, hit = state
     segment, block_segments = net.segment, net.block_segments
     decay_bits, input_bits, current_bits = regs
+    stride = np.int64(net.ring_stride)
+    words = stride >> (BLOCK_BITS + 6)  # pending words per slot
+    here, after = slot * words, ((slot + 1) % net.ring_slots) * words
+    q_ring, block_ring = slot * stride, (slot * stride) >> BLOCK_BITS
     n_spikes = n_updates = 0
-    for word in range(pending.size):
-        bits = pending[word]
-        pending[word] = 0
+    for word in range(words):
+        bits = pending[here + word]
+        pending[here + word] = 0
         while bits:
             j = _lowest_bit(bits)
             bits &= bits - _ONE
             b = word * 64 + j
             block_first = b << BLOCK_BITS
-            active, hit[b] = live[b] | hit[b], 0
+            active, hit[block_ring + b] = live[b] | hit[block_ring + b], 0
             alive = fired = np.uint64(0)
             for s in range(block_segments[b], block_segments[b + 1]):
                 first, size = np.uint64(segment[s, SEG_FIRST]), np.uint64(segment[s, SEG_SIZE])
@@ -246,9 +256,10 @@ def advance_blocks(net, state, regs, pending, spikes, core_step):
                     c = first + i
                     packed = uv[c]
                     uc, vc, rc, spiked = advance(packed >> 32, np.int32(packed & _LOW_32), r[c],
-                                                 q[c], mult_u, mult_v, bias, threshold, refract,
-                                                 vmin, vmax, decay_bits, input_bits, current_bits)
-                    uv[c], r[c], q[c] = _pack(uc, vc), rc, 0
+                                                 q[q_ring + c], mult_u, mult_v, bias, threshold,
+                                                 refract, vmin, vmax, decay_bits, input_bits,
+                                                 current_bits)
+                    uv[c], r[c], q[q_ring + c] = _pack(uc, vc), rc, 0
                     keep = (uc != 0) | (vc != 0) | (rc != 0) | (always != 0)
                     alive |= np.uint64(keep) << (at + i)
                     fired |= np.uint64(spiked) << (at + i)
@@ -262,7 +273,7 @@ def advance_blocks(net, state, regs, pending, spikes, core_step):
                 n_spikes += 1
                 fired &= fired - _ONE
             if alive:
-                pending[word] |= _ONE << np.uint64(j)
+                pending[after + word] |= _ONE << np.uint64(j)
     return n_spikes, n_updates
 
 
@@ -290,10 +301,12 @@ def _popcount(bits):
 
 
 @njit(cache=True)
-def gather_messages(stim_source, stim_count, lo, hi, src_ptr, src_axon, spikes, n_spikes, net,
-                    message_axon, message_count, counters):
-    """Messages (axon, count) of the input arrivals ``lo:hi`` and of the ``spikes``; returns
-    how many. Counts input spikes and messages, and each spike's messages and hops."""
+def gather_messages(stim_source, stim_count, lo, hi, src_ptr, src_axon, src_messages, spikes,
+                    n_spikes, net, message_axon, message_count, counters):
+    """Messages (axon row, count) of the input arrivals ``lo:hi`` and of the ``spikes``;
+    returns how many. Counts input spikes and messages (``src_messages``: a source's route
+    entries, each a message on the chip however many delay rows it feeds), and each spike's
+    messages and hops."""
     n = 0
     for i in range(lo, hi):
         s, k = stim_source[i], stim_count[i]
@@ -301,7 +314,7 @@ def gather_messages(stim_source, stim_count, lo, hi, src_ptr, src_axon, spikes, 
         for e in range(src_ptr[s], src_ptr[s + 1]):
             message_axon[n], message_count[n] = src_axon[e], k
             n += 1
-        counters[C_INPUT_MESSAGES] += k * (src_ptr[s + 1] - src_ptr[s])
+        counters[C_INPUT_MESSAGES] += k * src_messages[s]
     out_ptr, out_axon, spike_cost = net.out_ptr, net.out_axon, net.spike_cost
     for i in range(n_spikes):
         c = spikes[i]
@@ -316,35 +329,38 @@ def gather_messages(stim_source, stim_count, lo, hi, src_ptr, src_axon, spikes, 
 @njit(cache=True)
 def initial_state(net):
     """Fresh compartment state ``(uv, r, q, live, hit)`` and ``pending`` bitmap: all at
-    rest, the always-active compartments live and their blocks pending. ``hit`` and
-    ``pending`` hold two blocks past the last, which a short run may name
+    rest, the always-active compartments live and their blocks pending in slot 0. A ring
+    slot holds the blocks past the last compartment that a short run may name
     (:func:`_short_run_blocks`) without setting a bit."""
     n = net.comp_neuron.size
     n_blocks = (n >> BLOCK_BITS) + 1
-    live, pending = np.zeros(n_blocks, np.uint64), np.zeros(((n_blocks + 2) >> 6) + 1, np.uint64)
+    ring = net.ring_slots * net.ring_stride
+    live, pending = np.zeros(n_blocks, np.uint64), np.zeros(ring >> (BLOCK_BITS + 6), np.uint64)
     for c in np.flatnonzero(net.always_active):
         b = c >> BLOCK_BITS
         live[b] |= _ONE << np.uint64(c & _LAST)
         pending[b >> 6] |= _ONE << np.uint64(b & 63)
     # r is at most the largest refractory delay: it fits the type of net.refract.
-    state = (np.zeros(n, np.int64), np.zeros_like(net.refract), np.zeros(n, np.int32), live,
-             np.zeros(n_blocks + 2, np.uint64))
+    state = (np.zeros(n, np.int64), np.zeros_like(net.refract), np.zeros(ring, np.int32), live,
+             np.zeros(ring >> BLOCK_BITS, np.uint64))
     return state, pending
 
 
 @njit(cache=True)
-def run_step(stim_source, stim_count, lo, hi, src_ptr, src_axon, net, regs, state, pending,
-             spikes, n_spikes, message_axon, message_count, counters, core_step):
-    """One step: the arrivals ``lo:hi`` injected at the step before and the previous step's
-    ``spikes[:n_spikes]`` are delivered, then the pending blocks advance (module docstring,
-    steps 1-4). Returns the new spike count (``spikes[:n]`` the compartments that spiked).
-    The message buffers must hold the arrivals' routes plus ``net.out_axon.size``."""
-    n_messages = gather_messages(stim_source, stim_count, lo, hi, src_ptr, src_axon, spikes,
-                                 n_spikes, net, message_axon, message_count, counters)
+def run_step(step, stim_source, stim_count, lo, hi, src_ptr, src_axon, src_messages, net, regs,
+             state, pending, spikes, n_spikes, message_axon, message_count, counters, core_step):
+    """Step ``step``: the arrivals ``lo:hi`` injected at the step before and the previous
+    step's ``spikes[:n_spikes]`` are delivered, then the pending blocks advance (module
+    docstring, steps 1-4). Returns the new spike count (``spikes[:n]`` the compartments that
+    spiked). The message buffers must hold the arrivals' routes plus ``net.out_axon.size``."""
+    slot = step % net.ring_slots
+    n_messages = gather_messages(stim_source, stim_count, lo, hi, src_ptr, src_axon, src_messages,
+                                 spikes, n_spikes, net, message_axon, message_count, counters)
     synops_before = core_step[:, 0].sum()
-    deliver(n_messages, message_axon, message_count, net, state[2], state[4], pending, core_step)
+    deliver(n_messages, message_axon, message_count, net, state[2], state[4], pending, core_step,
+            slot)
     counters[C_SYNOPS] += core_step[:, 0].sum() - synops_before
-    n_spikes, n_updates = advance_blocks(net, state, regs, pending, spikes, core_step)
+    n_spikes, n_updates = advance_blocks(net, state, regs, pending, spikes, core_step, slot)
     counters[C_UPDATES] += n_updates
     counters[C_SPIKES] += n_spikes
     counters[C_STEPS] += 1
@@ -352,14 +368,14 @@ def run_step(stim_source, stim_count, lo, hi, src_ptr, src_axon, net, regs, stat
 
 
 @njit(cache=True)
-def run_sample(n_steps, stim_ptr, stim_source, stim_count, src_ptr, src_axon, net, regs,
-               counters, core_work, spiked):
+def run_sample(n_steps, stim_ptr, stim_source, stim_count, src_ptr, src_axon, src_messages, net,
+               regs, counters, core_work, spiked):
     """Run one sample (:func:`run_step` per step); sets ``spiked[t, net.comp_neuron[c]] = 1``
     for every spike.
 
     ``stim_*``: the input arrivals, CSR by step (``stim_ptr`` has ``n_steps + 1`` entries):
     source index (input neuron or address) and count. ``src_ptr``/``src_axon``: each
-    source's global input axons. ``regs``: ``(decay_bits, input_bits, current_bits)``.
+    source's axon rows; ``src_messages``: its route entries. ``regs``: ``(decay_bits, input_bits, current_bits)``.
     """
     state, pending = initial_state(net)
     spikes = np.empty(net.comp_neuron.size, np.int64)
@@ -376,9 +392,9 @@ def run_sample(n_steps, stim_ptr, stim_source, stim_count, src_ptr, src_axon, ne
     comp_neuron = net.comp_neuron
     for t in range(n_steps):
         lo, hi = (stim_ptr[t - 1], stim_ptr[t]) if t > 0 else (0, 0)
-        n_spikes = run_step(stim_source, stim_count, lo, hi, src_ptr, src_axon, net, regs, state,
-                            pending, spikes, n_spikes, message_axon, message_count, counters,
-                            core_work[t])
+        n_spikes = run_step(t, stim_source, stim_count, lo, hi, src_ptr, src_axon, src_messages,
+                            net, regs, state, pending, spikes, n_spikes, message_axon,
+                            message_count, counters, core_work[t])
         for i in range(n_spikes):
             if comp_neuron[spikes[i]] >= 0:
                 spiked[t, comp_neuron[spikes[i]]] = 1

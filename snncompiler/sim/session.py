@@ -20,7 +20,7 @@ import numpy as np
 
 from snncompiler.errors import SimulationInputError
 from snncompiler.sim.reference import ReferenceProgram
-from snncompiler.sim.reference_flat import offsets
+from snncompiler.ir.tables import offsets
 from snncompiler.sim.reference_kernel import COUNTER_NAMES, initial_state, run_step
 
 _NO_ARRIVALS = np.zeros(0, np.int64)
@@ -107,10 +107,10 @@ class ReferenceSession:
         self._take_arrivals(addresses)
         routes = self.program.event_routes
         self._core_step[:] = 0
-        self._n_spikes = run_step(source, count, 0, n_arrivals, routes.ptr, routes.axon,
-                                  self.program.net, self._regs, self._state, self._pending,
-                                  self._spikes, self._n_spikes, *self._messages, self._counters,
-                                  self._core_step)
+        self._n_spikes = run_step(self.n_steps, source, count, 0, n_arrivals, routes.ptr,
+                                  routes.axon, routes.messages, self.program.net, self._regs,
+                                  self._state, self._pending, self._spikes, self._n_spikes,
+                                  *self._messages, self._counters, self._core_step)
         self.n_steps += 1
         out = np.zeros(self.n_outputs, np.uint8)
         neuron = self.spiked_neurons
