@@ -51,8 +51,8 @@ import snncompiler.nn as snn
 from global_readout import TotalsReadout
 from snncompiler.dodging.dataset import TRAIN_SET, SampleSet, load_set
 from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
-from snncompiler.dodging.motion_fit import fit_gains
-from snncompiler.dodging.motion_init import DETECTORS, GAINS, motion_kernels
+from snncompiler.dodging.motion_fit import fit_gains, refit_grid
+from snncompiler.dodging.motion_init import detector_delays, motion_kernels
 from snncompiler.dodging.train import accuracy, batch_input, count_spiking_layers, output_counts
 from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.frontends.checkpoint import save_checkpoint
@@ -61,8 +61,6 @@ from snncompiler.frontends.model_files import load_model
 #: The largest synaptic delay Loihi 1 takes (DESIGN section 3).
 MAX_DELAY = 62
 DEFAULT_LAGS = ("0,0,0,0,0,0,0,0", "0,0,2,2,4,4,8,8", "0,2,4,8,12,16,24,32", "8,8,8,8,8,8,8,8")
-#: ``--end-to-end`` searches each later gain (g2, g3, g4) over its default times these.
-LATER_GAIN_FACTORS = (0.35, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8)
 #: ``--end-to-end`` fits on the first this many training windows (the shipped gains' samples).
 N_GAIN_FIT = 800
 
@@ -82,18 +80,11 @@ def delayed_layer(weight: torch.Tensor, delay: torch.Tensor) -> snn.Conv2d:
 def detector_bank(lags: list[int], gain: float, in_channels: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
     """Weights and delays ``[2 P, C, 3, 3]`` of the module docstring's detectors: pair ``j``
     (of ``P = len(lags)``) inhibits ``lags[j]`` steps late; channel ``2j`` is rightward,
-    ``2j + 1`` its mirror."""
+    ``2j + 1`` its mirror (:func:`~snncompiler.dodging.motion_init.detector_delays`)."""
     if any(not 0 <= lag <= MAX_DELAY for lag in lags):
         raise ValueError(f"lags must lie in 0..{MAX_DELAY} (Loihi 1's synaptic delays): {lags}")
-    weight = torch.zeros(2 * len(lags), in_channels, 3, 3)
-    delay = torch.zeros(weight.shape, dtype=torch.long)
-    for pair, lag in enumerate(lags):
-        excite, inhibit = DETECTORS[pair % len(DETECTORS)]
-        weight[2 * pair, :, :, 1] = gain * excite
-        weight[2 * pair, :, :, 2] = -gain * inhibit
-        delay[2 * pair, :, :, 2] = lag
-        weight[2 * pair + 1], delay[2 * pair + 1] = weight[2 * pair].flip(-1), delay[2 * pair].flip(-1)
-    return weight, delay
+    shape = (2 * len(lags), in_channels, (3, 3))
+    return gain * motion_kernels(*shape), detector_delays(tuple(lags), *shape)
 
 
 def shipped_gain(model: nn.Module) -> float:
@@ -140,8 +131,8 @@ def end_to_end(model: nn.Module, samples: SampleSet, held_out: np.ndarray, windo
                lags: list[int], gain: float) -> dict:
     """The whole motion pathway with delayed detectors: ``model``'s first layer replaced by
     the :func:`detector_bank` of ``lags`` at ``gain``, the later gains fitted again
-    (:func:`~snncompiler.dodging.motion_fit.fit_gains`, g1 kept, each later gain over its
-    default times :data:`LATER_GAIN_FACTORS`) on the first :data:`N_GAIN_FIT` windows; the
+    (:func:`~snncompiler.dodging.motion_fit.fit_gains` over
+    :func:`~snncompiler.dodging.motion_fit.refit_grid`: g1 kept) on the first :data:`N_GAIN_FIT` windows; the
     float model's decisions on ``held_out`` before and after (a tie is wrong)."""
     labels = samples.labels[held_out]
 
@@ -151,8 +142,7 @@ def end_to_end(model: nn.Module, samples: SampleSet, held_out: np.ndarray, windo
 
     shipped, shipped_ties = decide()
     model.conv1 = delayed_layer(*detector_bank(lags, gain))
-    grid = ((gain,),) + tuple(tuple(round(g * f, 6) for f in LATER_GAIN_FACTORS) for g in GAINS[1:])
-    fit = fit_gains(model, samples, np.arange(N_GAIN_FIT), window_ms, grid=grid,
+    fit = fit_gains(model, samples, np.arange(N_GAIN_FIT), window_ms, grid=refit_grid(gain),
                     progress=lambda line: print(line, flush=True))
     delayed, delayed_ties = decide()
     return {"lags": lags, "gains": list(fit.gains), "fit_success": fit.success,

@@ -77,3 +77,46 @@ def load_dodgenet():
     from snncompiler.dodging.schemes import load_dodgenet_module
 
     return load_dodgenet_module().build()
+
+
+def test_train_cli_delays_the_detectors_and_refits_the_later_gains(tmp_path, capsys):
+    """``--detector-lags``: the start's gains are fitted without delays, then the first layer
+    takes its delays and the later gains are fitted again with g1 kept; the checkpoint
+    describes the delayed network, which the compiler puts on the chip with its delays."""
+    from snncompiler.dodging.motion_fit import REFIT_FACTORS
+    from snncompiler.dodging.motion_init import DETECTOR_LAGS, detector_delays
+    from snncompiler.dodging.schemes import load_model
+    data = tmp_path / "data"
+    assert main(["dataset", "synth", "-o", str(data), "--n", "6", "--sets", TRAIN_SET]) == 0
+    capsys.readouterr()
+    out = tmp_path / "delayed.pt"
+    lags = ",".join(map(str, DETECTOR_LAGS))
+    assert main(["train", "--data", str(data), "--window", "30", "-o", str(out), "--epochs", "0",
+                 "--init", "motion", "--fit-gains", "5", "--detector-lags", lags,
+                 "--format", "json"]) == 0
+    start = json.loads(capsys.readouterr().out)["start"]
+    assert start["detector_lags"] == list(DETECTOR_LAGS)
+    assert start["gains"][0] == start["undelayed_gains"][0]
+    assert start["grid_points"] == 625 + len(REFIT_FACTORS) ** 3
+    model = load_model("ours", out)
+    assert torch.equal(model.conv1.delay, detector_delays(DETECTOR_LAGS, 16, 2, (3, 3)))
+    assert torch.equal(synapse_layers(model)[3].weight,
+                       synapse_layers(initialise_motion(load_dodgenet(), tuple(start["gains"])))[3].weight)
+    # the lags need the motion start, one per opponent pair
+    assert main(["train", "--data", str(data), "--window", "30", "-o", str(tmp_path / "r.pt"),
+                 "--epochs", "0", "--detector-lags", lags]) == 2
+    assert "--init motion" in capsys.readouterr().err
+    assert main(["train", "--data", str(data), "--window", "30", "-o", str(tmp_path / "s.pt"),
+                 "--epochs", "0", "--init", "motion", "--detector-lags", "1,2"]) == 2
+    assert "must be 8 whole numbers" in capsys.readouterr().err
+
+
+def test_delayed_detectors_wait_only_for_their_inhibition():
+    from snncompiler.dodging.motion_init import detector_delays, motion_kernels
+    weight, delay = motion_kernels(8, 2, (3, 3)), detector_delays((0, 3, 5, 7), 8, 2, (3, 3))
+    assert torch.equal(delay[1::2], delay[0::2].flip(-1))
+    assert delay[:, :, :, 1].eq(0).all()                      # the centre (excitation) at once
+    inhibitory = weight < 0
+    assert delay[~inhibitory].eq(0).all() and delay[inhibitory].unique().tolist() == [0, 3, 5, 7]
+    with pytest.raises(ConfigError, match="whole numbers of steps >= 0"):
+        detector_delays((0, -1, 2, 3), 8, 2, (3, 3))

@@ -10,7 +10,7 @@ from pathlib import Path
 from snncompiler.commands import FRACTION, SEED, add_format_option, bounded, count, print_json
 from snncompiler.dodging.dataset import TRAIN_SET, load_set
 from snncompiler.dodging.actions import DESIRED_COUNTS
-from snncompiler.dodging.motion_init import INITS
+from snncompiler.dodging.motion_init import DETECTOR_LAGS, INITS, delay_detectors
 from snncompiler.dodging.schemes import SCHEMES, is_spiking, load_dodgenet_module, train_scheme
 from snncompiler.dodging.train import TrainConfig
 from snncompiler.errors import ConfigError
@@ -66,6 +66,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "window by grid search on the first N samples of the training "
                              "split (dodging/motion_fit.py; validation never seen), before "
                              "the epochs (default 0: the default gains)")
+    parser.add_argument("--detector-lags", type=lags, default=(), metavar="D1,...,D8",
+                        help="with --init motion: the first layer's detectors take their "
+                             "inhibition through synaptic delays of these steps, one per "
+                             "opponent pair (e.g. " + ",".join(map(str, DETECTOR_LAGS)) +
+                             "); with --fit-gains the later gains are fitted again after. "
+                             "The output is a self-describing checkpoint of that variant")
     parser.add_argument("--threads", type=count(1024), default=None,
                         help="torch CPU threads (default: torch's choice; 1 is fastest on a "
                              "machine shared with other jobs)")
@@ -75,16 +81,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _checkpoint_writer(scheme: str, window_ms: int):
+def lags(text: str) -> tuple[int, ...]:
+    """``--detector-lags``: comma-separated whole numbers of steps."""
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not comma-separated whole numbers of steps") from None
+
+
+def _checkpoint_writer(scheme: str, window_ms: int, detector_lags: tuple[int, ...] = ()):
     """``save(state_dict, path)``, atomic: a self-describing checkpoint for a spiking scheme
-    (what ``snnc compile`` reads), a plain state_dict for a float one."""
+    (what ``snnc compile`` reads; its first layer with delays when ``detector_lags`` are
+    given), a plain state_dict for a float one."""
     import torch
 
     if not is_spiking(scheme):
         return lambda state, path: write_file_atomically(
             path, "the weights", lambda handle: torch.save(state, handle))
     dodgenet = load_dodgenet_module()
-    architecture = describe_module(dodgenet.build(), dodgenet.INPUT_SHAPE,
+    network = dodgenet.build()
+    if detector_lags:
+        delay_detectors(network, detector_lags)
+    architecture = describe_module(network, dodgenet.INPUT_SHAPE,
                                    TimeSpec(steps=window_ms, step_us=DEFAULT_STEP_US))
     return lambda state, path: write_checkpoint(path, architecture, state)
 
@@ -94,14 +112,15 @@ def run(args: argparse.Namespace) -> int:
 
     config = TrainConfig(window_ms=args.window, epochs=args.epochs, batch=args.batch,
                          lr=args.lr, seed=args.seed, n_train=args.n_train,
-                         kep_fraction=args.kep_fraction, init=args.init, fit_gains=args.fit_gains)
+                         kep_fraction=args.kep_fraction, init=args.init, fit_gains=args.fit_gains,
+                         detector_lags=args.detector_lags)
     summary_path = args.output.with_suffix(".json")
     for path in (args.output, summary_path):  # before any work
         check_output_file(path, "the training output")
     samples = load_set(args.data, TRAIN_SET)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    save = _checkpoint_writer(args.scheme, config.window_ms)
+    save = _checkpoint_writer(args.scheme, config.window_ms, config.detector_lags)
 
     checkpoints = args.checkpoint_dir or args.output.with_name(args.output.name + ".checkpoints")
     _, result = train_scheme(args.scheme, samples, config, checkpoint_dir=checkpoints,

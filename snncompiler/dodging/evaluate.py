@@ -223,9 +223,8 @@ def network_files(weights: Path) -> dict[str, str]:
 
 def load_float_model(weights: Path) -> nn.Module:
     """The torch model of ``weights`` (see :func:`network_files`)."""
-    from snncompiler.frontends.model_files import load_model
-    files = network_files(weights)
-    return load_model(files["model"], weights=files.get("weights")).module
+    from snncompiler.dodging.schemes import load_model
+    return load_model("ours", weights)
 
 
 def compile_dodgenet(weights: Path, target: str, output: Path,

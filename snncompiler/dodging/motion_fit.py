@@ -41,6 +41,16 @@ from snncompiler.errors import ConfigError
 #: The grid searched per gain: the default times these factors.
 GAIN_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0)
 GAIN_GRID = tuple(tuple(round(g * f, 6) for f in GAIN_FACTORS) for g in GAINS)
+#: A refit's factors for the later gains (:func:`refit_grid`).
+REFIT_FACTORS = (0.35, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8)
+
+
+def refit_grid(g1: float) -> tuple[tuple[float, ...], ...]:
+    """The grid of a refit after the first layer changed (its detectors delayed:
+    ``snnc train --detector-lags``): :math:`g_1` kept, each later gain over its default times
+    :data:`REFIT_FACTORS`, wider than :data:`GAIN_GRID` because the later layers now see more
+    spikes (the twelfth session's experiment, ``models/dodgenet_training.md``)."""
+    return ((g1,),) + tuple(tuple(round(g * f, 6) for f in REFIT_FACTORS) for g in GAINS[1:])
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,11 @@ linear; the average pools are fixed) so that the network computes the direction 
    step, about 32 ms) is still pushed down when the excitation follows, so the neuron stays
    silent. Neighbouring columns of the pooled map are 4 pixels apart, which a slow ball
    (1-3 px in 30 ms) crosses within the voltage's memory; the outer columns, 8 px apart,
-   were measured worse (W = 100: 90.8% against 94.4% of the windows below).
+   were measured worse (W = 100: 90.8% against 94.4% of the windows below). With
+   ``snnc train --detector-lags D1,...,D8`` (:func:`delay_detectors`) pair ``j``'s inhibition
+   arrives :math:`D_j` steps late through Loihi's synaptic delays, so the detector compares
+   the centre now with its neighbour :math:`D_j` steps ago and slow motion, which crosses a
+   column in more steps than the voltage remembers, is still told apart.
 2. **Opponent stage** (second convolution): channel ``c`` of the first half is pair
    ``j = c mod P``'s rightward detector minus its leftward one over the whole 3x3
    neighbourhood, :math:`W_2[c, 2j, :, :] = +g_2,\; W_2[c, 2j+1, :, :] = -g_2`; the second
@@ -55,6 +59,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from snncompiler import nn as snn
 from snncompiler.errors import ConfigError
 
 #: Per opponent pair: (excitatory gain b, inhibitory gain a); pairs cycle through this list.
@@ -65,6 +70,10 @@ GAINS = (0.25, 0.05, 0.04, 0.3)
 
 #: The global sums' ladder spans gains :math:`g_3 2^{-L} .. g_3 2^{+L}` (step 3).
 LADDER_OCTAVES = 1.0
+
+#: Delays (steps) of each opponent pair's inhibition that ``--detector-lags`` takes by default
+#: (the twelfth session's: ``models/dodgenet_training.md``).
+DETECTOR_LAGS = (0, 2, 4, 8, 12, 16, 24, 32)
 
 #: Training start of the spiking schemes: ``random`` (torch's) or ``motion`` (this module).
 INITS = ("random", "motion")
@@ -104,6 +113,45 @@ def motion_kernels(out_channels: int, in_channels: int, kernel: tuple[int, int])
         weights[2 * pair, :, :, centre + 1] = -inhibit
         weights[2 * pair + 1] = weights[2 * pair].flip(-1)
     return weights
+
+
+def detector_delays(lags: tuple[int, ...], out_channels: int, in_channels: int,
+                    kernel: tuple[int, int]) -> torch.Tensor:
+    r"""Synaptic delays ``[out, in, kh, kw]`` (int64) for step 1's kernels: pair ``j``'s
+    inhibition, the column beside the centre of its rightward detector and the mirror column
+    of its leftward one, arrives ``lags[j]`` steps late; the excitation at once. With a lag
+    the detector compares the centre *now* with its neighbour :math:`d_j` steps ago, a
+    delay-and-compare correlation like Reichardt's (the twelfth session's experiment)."""
+    pairs = out_channels // 2
+    if len(lags) != pairs or any(int(lag) != lag or lag < 0 for lag in lags):
+        raise ConfigError(f"the detector lags {list(lags)} must be {pairs} whole numbers of steps "
+                          f">= 0, one per opponent pair of the {out_channels} detectors",
+                          [f"give {pairs} comma-separated lags, e.g. "
+                           f"{','.join(map(str, DETECTOR_LAGS[:pairs]))}"])
+    kh, kw = kernel
+    centre = (kw - 1) // 2
+    delay = torch.zeros(out_channels, in_channels, kh, kw, dtype=torch.int64)
+    for pair, lag in enumerate(lags):
+        delay[2 * pair, :, :, centre + 1] = int(lag)
+        delay[2 * pair + 1] = delay[2 * pair].flip(-1)
+    return delay
+
+
+def delay_detectors(model: nn.Module, lags: tuple[int, ...]) -> nn.Module:
+    """Replace ``model``'s first convolution by a :class:`snncompiler.nn.Conv2d` with
+    synaptic delays, its weights and geometry kept, its delays :func:`detector_delays`;
+    returns ``model``."""
+    conv1 = synapse_layers(model)[0]
+    name = next(n for n, m in model.named_modules() if m is conv1)
+    delayed = snn.Conv2d(conv1.in_channels, conv1.out_channels, conv1.kernel_size,
+                         stride=conv1.stride, padding=conv1.padding, delays=True)
+    with torch.no_grad():
+        delayed.weight.copy_(conv1.weight)
+        delayed.delay.copy_(detector_delays(tuple(lags), conv1.out_channels,
+                                            conv1.in_channels // conv1.groups, conv1.kernel_size))
+    parent, _, leaf = name.rpartition(".")
+    setattr(model.get_submodule(parent) if parent else model, leaf, delayed)
+    return model
 
 
 def opponent_kernels(out_channels: int, in_channels: int, kernel: tuple[int, int]) -> torch.Tensor:

@@ -33,11 +33,13 @@ from snncompiler.sim.compare import decide
 from snncompiler.dodging.ann_train import ann_scores, train_ann
 from snncompiler.dodging.baselines import build_ef_ann, build_est_ann
 from snncompiler.dodging.dataset import SampleSet
-from snncompiler.dodging.motion_fit import GainFit, fit_gains
-from snncompiler.dodging.motion_init import check_init, initialise_motion
+from snncompiler.dodging.motion_fit import GAIN_GRID, GainFit, fit_gains, refit_grid
+from snncompiler.dodging.motion_init import check_init, delay_detectors, initialise_motion
 from snncompiler.dodging.train import TrainConfig, TrainResult, output_counts, prepare_run, train
 from snncompiler.errors import ConfigError
-from snncompiler.frontends.model_files import load_state_dict
+from snncompiler.frontends.checkpoint import is_checkpoint
+from snncompiler.frontends.model_files import load_model as load_model_file
+from snncompiler.frontends.model_files import load_state_dict, read_torch_file
 from snncompiler.shipped import shipped_dir
 
 SCHEMES = ("ours", "ef-snn", "ef-ann", "est-ann")
@@ -90,17 +92,12 @@ def train_scheme(scheme: str, samples: SampleSet, config: TrainConfig,
     model = build_model(scheme, config.seed)
     if is_spiking(scheme):
         config = replace(config, input=SPIKE_INPUT[scheme])
-        fit = None
-        if check_init(config.init) == "motion":
-            initialise_motion(model)
-            if config.fit_gains:
-                fit = fit_motion_start(model, samples, config, verbose)
-        elif config.fit_gains:
-            raise ConfigError("--fit-gains fits the motion start's gains: give --init motion")
+        start = motion_start(model, samples, config, verbose) if check_init(config.init) == "motion" else None
+        if start is None and (config.fit_gains or config.detector_lags):
+            option = "--fit-gains" if config.fit_gains else "--detector-lags"
+            raise ConfigError(f"{option} sets the motion start: give --init motion")
         result = train(model, samples, config, checkpoint_dir, verbose, save_state)
-        if fit is not None:
-            result.start = {"gains": list(fit.gains), "fit_success": fit.success,
-                            "fit_samples": fit.n_samples, "grid_points": len(fit.table)}
+        result.start = start or None
         return model, result
     if config.kep_fraction or config.fit_gains:
         option = "--kep-fraction" if config.kep_fraction else "--fit-gains"
@@ -108,26 +105,55 @@ def train_scheme(scheme: str, samples: SampleSet, config: TrainConfig,
     return model, train_ann(model, samples, config, checkpoint_dir, verbose, save_state)
 
 
-def fit_motion_start(model: nn.Module, samples: SampleSet, config: TrainConfig, verbose: bool) -> GainFit:
-    """Set the motion start's gains to those fitted (:mod:`snncompiler.dodging.motion_fit`) on
-    the first ``config.fit_gains`` samples of the run's training split (never its validation)."""
+def motion_start(model: nn.Module, samples: SampleSet, config: TrainConfig, verbose: bool) -> dict:
+    """Set ``model`` to the motion pathway: its gains fitted when ``config.fit_gains`` says so,
+    then, with ``config.detector_lags``, its detectors' inhibition delayed
+    (:func:`~snncompiler.dodging.motion_init.delay_detectors`) and the later gains fitted
+    again with :math:`g_1` kept (:func:`~snncompiler.dodging.motion_fit.refit_grid`). Returns
+    what was fitted (empty for the default gains without delays)."""
+    initialise_motion(model)
+    start: dict = {}
+    if config.fit_gains:
+        fit = fit_motion_start(model, samples, config, verbose)
+        start = {"gains": list(fit.gains), "fit_success": fit.success,
+                 "fit_samples": fit.n_samples, "grid_points": len(fit.table)}
+    if config.detector_lags:
+        delay_detectors(model, config.detector_lags)
+        start["detector_lags"] = list(config.detector_lags)
+        if config.fit_gains:
+            refit = fit_motion_start(model, samples, config, verbose, refit_grid(start["gains"][0]))
+            start |= {"undelayed_gains": start["gains"], "gains": list(refit.gains),
+                      "fit_success": refit.success, "grid_points": start["grid_points"] + len(refit.table)}
+    return start
+
+
+def fit_motion_start(model: nn.Module, samples: SampleSet, config: TrainConfig, verbose: bool,
+                     grid: tuple[tuple[float, ...], ...] = GAIN_GRID) -> GainFit:
+    """Set the motion start's gains to those fitted (:mod:`snncompiler.dodging.motion_fit`)
+    over ``grid`` on the first ``config.fit_gains`` samples of the run's training split
+    (never its validation)."""
     train_idx, _ = prepare_run(samples, config)
     if config.fit_gains > train_idx.size:
         raise ConfigError(f"--fit-gains {config.fit_gains}: the training split has only "
                           f"{train_idx.size} samples", [f"give --fit-gains {train_idx.size} or fewer"])
     log = (lambda line: print(line, file=sys.stderr)) if verbose else None
-    fit = fit_gains(model, samples, train_idx[:config.fit_gains], config.window_ms, progress=log)
+    fit = fit_gains(model, samples, train_idx[:config.fit_gains], config.window_ms, grid=grid,
+                    progress=log)
     if log:
         log(f"[fit-gains] gains {fit.gains}: {100 * fit.success:.1f}% of {fit.n_samples} training samples")
     return fit
 
 
 def load_model(scheme: str, weights: str | Path) -> nn.Module:
-    """``scheme``'s network with the state_dict at ``weights``."""
+    """``scheme``'s network with the state_dict at ``weights``; for a spiking scheme, a
+    self-describing checkpoint is the network it describes (a DodgeNet variant, such as one
+    with delayed detectors, that the definition cannot hold)."""
     weights = Path(weights)
     if not weights.is_file():
         raise ConfigError(f"no trained weights at {weights}",
                           [f"train them with `snnc train --scheme {scheme}`"])
+    if is_spiking(scheme) and is_checkpoint(read_torch_file(weights)):
+        return load_model_file(weights).module
     model = build_model(scheme, initialise=False)
     try:
         model.load_state_dict(load_state_dict(weights))

@@ -63,6 +63,7 @@ class TrainConfig:
     input: str = "events"  # spike encoding of a window (dodging.inputs.SPIKE_ENCODINGS)
     init: str = "random"  # start of the spiking schemes (dodging.motion_init.INITS)
     fit_gains: int = 0  # with init "motion": fit its gains on this many training samples
+    detector_lags: tuple[int, ...] = ()  # with init "motion": delay the detectors' inhibition
 
 
 @dataclass

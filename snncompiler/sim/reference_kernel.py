@@ -233,7 +233,7 @@ def advance_blocks(net, state, regs, pending, spikes, core_step, slot):
     stride = np.int64(net.ring_stride)
     words = stride >> (BLOCK_BITS + 6)  # pending words per slot
     here, after = slot * words, ((slot + 1) % net.ring_slots) * words
-    q_ring, block_ring = slot * stride, (slot * stride) >> BLOCK_BITS
+    q_ring, block_ring = np.uint64(slot * stride), (slot * stride) >> BLOCK_BITS
     n_spikes = n_updates = 0
     for word in range(words):
         bits = pending[here + word]
