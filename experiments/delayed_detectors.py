@@ -1,12 +1,14 @@
 r"""Would synaptic delays lift DodgeNet's direction detectors? A float-model experiment.
 
-    python experiments/delayed_detectors.py TRAIN --window 30 [--n 1600]
+    python experiments/delayed_detectors.py TRAIN --window 30 [--weights START.pt] [--n 1600]
         [--lags 0,0,0,0,0,0,0,0 0,2,4,8,12,16,24,32 ...] [--gain G1]
         [--end-to-end 0,2,4,8,12,16,24,32 [--save OUT.pt]] [-o OUT.json]
 
-Loihi 1 gives every synapse a delay of 0-62 steps (DESIGN section 3), and the shipped motion
-pathway's first layer (``snncompiler/dodging/motion_init.py``, step 1) uses none: it weighs
-time only through the neuron's two decays. Its rightward detector of pair ``j`` excites from the centre column ``c`` and
+Loihi 1 gives every synapse a delay of 0-62 steps (DESIGN section 3). The motion pathway's
+first layer (``snncompiler/dodging/motion_init.py``, step 1) without delays weighs time only
+through the neuron's two decays. ``--weights`` is the start (default: the shipped weights for
+the window, which delay their detectors since the thirteenth session; the twelfth session's
+figures start from the undelayed ones, ``git show 1bb772c:models/dodgenet_w30.pt``). Its rightward detector of pair ``j`` excites from the centre column ``c`` and
 inhibits from ``c + 1``; here that inhibition reaches the neuron :math:`d_j` steps late:
 
 .. math:: I_{\rightarrow}[t, y, c] = g_1 b_j \sum_{p, \Delta y} a[t, p, y + \Delta y, c]
@@ -17,7 +19,7 @@ inhibits from ``c + 1``; here that inhibition reaches the neuron :math:`d_j` ste
 the kernel's three rows); the leftward detector is its mirror, with the same delay. The
 neuron is the layer's own (Table 3, one step of delay), and :math:`g_1` the shipped weights'
 for the window unless ``--gain`` says otherwise. ``--lags`` gives one list of eight
-lags per variant (all zeros: the shipped detectors). For each variant the detectors run on
+lags per variant (all zeros: the detectors without delays). For each variant the detectors run on
 the first pool's spikes of the first ``--n`` windows of TRAIN's ``train_ball_indoor_normal``
 over the window and the drain, and their spikes are summed per channel over time and
 positions; the script prints
@@ -32,7 +34,7 @@ positions; the script prints
 model with the delayed detectors in place of its first layer, its later gains fitted again
 by the motion fit's own grid search (g1 kept; g2, g3, g4 over wider grids than the shipped
 fit's, as the later layers now see more spikes), decides the next 800 training windows after
-the first ``--n``, which neither fit saw; the shipped weights decide the same windows.
+the first ``--n``, which neither fit saw; the start's weights decide the same windows.
 ``--save OUT.pt`` writes that model, delays and all, as a self-describing checkpoint that
 ``snnc compile`` puts on the chip (the compiler emits each synapse's delay).
 """
@@ -50,14 +52,15 @@ from torch import nn
 import snncompiler.nn as snn
 from global_readout import TotalsReadout
 from snncompiler.dodging.dataset import TRAIN_SET, SampleSet, load_set
-from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
+from snncompiler.dodging.evaluate import shipped_weights
 from snncompiler.dodging.motion_fit import fit_gains, refit_grid
 from snncompiler.dodging.motion_init import detector_delays, motion_kernels
 from snncompiler.dodging.train import accuracy, batch_input, count_spiking_layers, output_counts
 from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.frontends.checkpoint import save_checkpoint
-from snncompiler.frontends.model_files import load_model
+from snncompiler.dodging.schemes import load_dodgenet_module, load_model
 
+INPUT_SHAPE = load_dodgenet_module().INPUT_SHAPE
 #: The largest synaptic delay Loihi 1 takes (DESIGN section 3).
 MAX_DELAY = 62
 DEFAULT_LAGS = ("0,0,0,0,0,0,0,0", "0,0,2,2,4,4,8,8", "0,2,4,8,12,16,24,32", "8,8,8,8,8,8,8,8")
@@ -155,6 +158,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("train", type=Path, help="data set holding train_ball_indoor_normal")
     parser.add_argument("--window", type=int, default=30)
+    parser.add_argument("--weights", type=Path, help="the start (default: the shipped weights for the window)")
     parser.add_argument("--n", type=int, default=1600)
     parser.add_argument("--gain", type=float,
                         help="g1 of the module docstring (default: the shipped weights')")
@@ -170,8 +174,7 @@ def main() -> None:
     parser.add_argument("-o", "--output", type=Path)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    loaded = load_model(DEFINITION, weights=shipped_weights(args.window))
-    model = loaded.module
+    model = load_model("ours", args.weights or shipped_weights(args.window))
     gain = args.gain if args.gain is not None else shipped_gain(model)
     every = load_set(args.train, TRAIN_SET)
     samples = every.subset(np.arange(min(args.n, len(every))))
@@ -200,7 +203,7 @@ def main() -> None:
               f"{row['held_out'][0]}-{row['held_out'][1] - 1}: shipped {row['shipped']['success']:.4f}"
               f", delayed {row['delayed']['success']:.4f} (ties {row['delayed']['ties']:.4f})", flush=True)
         if args.save:
-            save_checkpoint(args.save, model, loaded.input_shape, TimeSpec(steps=args.window, step_us=1000))
+            save_checkpoint(args.save, model, INPUT_SHAPE, TimeSpec(steps=args.window, step_us=1000))
     if args.output:
         args.output.write_text(json.dumps(results, indent=2) + "\n")
 

@@ -11,6 +11,9 @@
 
 Each synapse layer is followed by a CUBA LIF neuron (Table 3: current decay 0.75, voltage
 decay 0.96875, threshold 0.8): 33,282 neurons in all. Tensors are time-major ``[T, B, ...]``.
+The first convolution has per-synapse delays (a ``conv1.delay`` buffer, 0 unless trained
+weights set it): the shipped motion pathway delays its detectors' inhibition
+(``snnc train --detector-lags``). A state_dict without ``conv1.delay`` loads with delays 0.
 """
 
 from __future__ import annotations
@@ -37,10 +40,11 @@ def build() -> nn.Sequential:
     Children, in order: ``pool1, pool1_lif, conv1, conv1_lif, pool2, pool2_lif, conv2,
     conv2_lif, pool3, pool3_lif, flatten, fc1, fc1_lif, fc2, fc2_lif``. A state_dict saved
     before the layers had names (keys ``"2.weight"``, ...) loads by position, with a note.
+    ``conv1`` holds synaptic delays (all 0 here).
     """
     return nn.Sequential(OrderedDict([
         ("pool1", snn.AvgPool2d(4)), ("pool1_lif", snn.CubaLIF()),
-        ("conv1", snn.Conv2d(2, 16, 3, padding=1)), ("conv1_lif", snn.CubaLIF()),
+        ("conv1", snn.Conv2d(2, 16, 3, padding=1, delays=True)), ("conv1_lif", snn.CubaLIF()),
         ("pool2", snn.AvgPool2d(2)), ("pool2_lif", snn.CubaLIF()),
         ("conv2", snn.Conv2d(16, 32, 3, padding=1)), ("conv2_lif", snn.CubaLIF()),
         ("pool3", snn.AvgPool2d(2)), ("pool3_lif", snn.CubaLIF()),

@@ -17,7 +17,7 @@ network:
       {name: pool1_lif, type: cuba_lif, current_decay: 0.75, voltage_decay: 0.96875, threshold: 0.8,
        bias_shape: null, refractory_steps: 1, tau_n: 1.0, tau_d: 1.25}
     - {name: conv1, type: conv2d, in_channels: 2, out_channels: 16, kernel_size: [3, 3],
-       stride: [1, 1], padding: [1, 1]}
+       stride: [1, 1], padding: [1, 1], delays: true}   # per-synapse delays (the detectors')
     - {<<: *lif, name: conv1_lif}
     - {name: pool2, type: avg_pool2d, kernel_size: [2, 2], stride: [2, 2]}
     - {<<: *lif, name: pool2_lif}

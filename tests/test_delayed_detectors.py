@@ -1,4 +1,4 @@
-"""experiments/delayed_detectors.py: zero delays are the shipped first layer, the bank is the
+"""experiments/delayed_detectors.py: zero delays are the shipped first layer without its delays, the bank is the
 mirror-paired detectors, and the delayed layer is the compiler's (``snncompiler.nn.Conv2d``
 with delays; that a delay moves a synapse's input exactly that many steps later is
 ``tests/test_delays.py``'s)."""
@@ -26,8 +26,10 @@ delayed_detectors = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(delayed_detectors)
 
 
-def test_zero_lags_are_the_shipped_first_layer():
+def test_zero_lags_are_the_shipped_first_layer_without_its_delays():
     model = load_model(DEFINITION, weights=shipped_weights(30)).module
+    with torch.no_grad():
+        model.conv1.delay.zero_()
     weight, delay = delayed_detectors.detector_bank([0] * 8, gain=1.0)
     assert torch.equal(weight, motion_kernels(16, 2, (3, 3))) and not delay.any()
     samples = synthesize_set("ball_indoor_normal", 2, seed=5)

@@ -315,17 +315,20 @@ def test_nir_files_go_to_the_nir_reader(tmp_path, monkeypatch):
 
 
 def test_index_keyed_weights_load_into_named_layers_with_a_note(tmp_path, capsys):
-    """A state_dict saved before DodgeNet's layers had names ("2.weight", ...) loads by position."""
+    """A state_dict saved before DodgeNet's layers had names ("2.weight", ...) and before its
+    first layer had synaptic delays loads by position, with delays 0 and a note for each."""
     torch.manual_seed(3)
     trained = dodgenet.build()
     by_position = {f"{i}.{key}": value for i, child in enumerate(trained.children())
-                   for key, value in child.state_dict().items()}
+                   for key, value in child.state_dict().items() if key != "delay"}
     assert sorted(by_position) == ["11.weight", "13.weight", "2.weight", "6.weight"]
     torch.save(by_position, tmp_path / "old.pt")
     loaded = load_model(ROOT / "models" / "dodgenet.py", weights=tmp_path / "old.pt")
-    assert "keyed by layer position" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "keyed by layer position" in err and "no synaptic delays for conv1" in err
     for name in ("conv1", "conv2", "fc1", "fc2"):
         assert torch.equal(loaded.module.get_submodule(name).weight, trained.get_submodule(name).weight)
+    assert not loaded.module.conv1.delay.any()
     torch.save({"2.weight": by_position["2.weight"]}, tmp_path / "partial.pt")
     with pytest.raises(ModelFormatError, match="do not match the model definition"):
         load_model(ROOT / "models" / "dodgenet.py", weights=tmp_path / "partial.pt")

@@ -137,8 +137,11 @@ def keyed_for(module: nn.Module, state: dict[str, torch.Tensor], source: str) ->
     """``state`` with the keys ``module`` expects: as given when they match; an index-keyed
     state_dict (``"2.weight"``: an ``nn.Sequential`` saved before its children had names) of an
     ``nn.Sequential`` with named children is mapped by position, child ``i``'s keys to the
-    ``i``-th child's name (``"2.weight"`` -> ``"conv1.weight"``), with a note on stderr.
-    Anything else is returned as it is, for :func:`check_keys` to report."""
+    ``i``-th child's name (``"2.weight"`` -> ``"conv1.weight"``), with a note on stderr. A
+    layer with synaptic delays whose ``delay`` the state_dict lacks (saved before the layer had
+    them) gets delays of 0, with a note. Anything else is returned as it is, for
+    :func:`check_keys` to report."""
+    state = _with_zero_delays(module, state, source)
     expected = module.state_dict()
     if set(state) == set(expected) or not isinstance(module, nn.Sequential):
         return state
@@ -155,6 +158,25 @@ def keyed_for(module: nn.Module, state: dict[str, torch.Tensor], source: str) ->
           f"named layers by position ({', '.join(sorted({k.split('.')[0] for k in mapped}, key=names.index))})",
           file=sys.stderr)
     return mapped
+
+
+def _with_zero_delays(module: nn.Module, state: dict[str, torch.Tensor], source: str) -> dict[str, torch.Tensor]:
+    """``state`` plus zero ``<layer>.delay`` for every layer of ``module`` with delays whose
+    delays it lacks but whose weights it has (by name or by position)."""
+    position = {name: str(i) for i, (name, _) in enumerate(module.named_children())}
+
+    def has_weight(name: str) -> bool:
+        head, dot, rest = name.partition(".")
+        return f"{name}.weight" in state or f"{position.get(head, head)}{dot}{rest}.weight" in state
+    missing = [name for name, layer in module.named_modules()
+               if isinstance(getattr(layer, "delay", None), torch.Tensor)
+               and f"{name}.delay" not in state and has_weight(name)]
+    if not missing:
+        return state
+    print(f"note: {source} holds no synaptic delays for {', '.join(missing)} (saved before the "
+          "layer had them): their delays are 0", file=sys.stderr)
+    return {**state, **{f"{name}.delay": torch.zeros_like(module.get_submodule(name).delay)
+                        for name in missing}}
 
 
 def check_keys(state: dict[str, torch.Tensor], module: nn.Module, summary: str) -> None:

@@ -151,7 +151,7 @@ def deliver(n_messages, message_axon, message_count, net, q, hit, pending, core_
         axon, k = message_axon[m], message_count[m]
         syn_lo, target = table[axon, AXON_SYN_LO], table[axon, AXON_TARGET]
         scale = k << table[axon, AXON_SHIFT]
-        ring = np.uint64((slot + axon_delay[axon]) % n_slots) * stride
+        ring = np.uint64(0) if n_slots == 1 else np.uint64((slot + axon_delay[axon]) % n_slots) * stride
         if part_ptr[axon] < part_ptr[axon + 1]:  # a joined axon: its parts, values in a row
             first_w = np.uint64(syn_lo)
             for p in range(part_ptr[axon], part_ptr[axon + 1]):
@@ -217,8 +217,7 @@ def _low_bits(n):
 @njit(cache=True)
 def advance_blocks(net, state, regs, pending, spikes, core_step, slot):
     """Advance the pending blocks of ring slot ``slot`` one step (module docstring, steps
-    3-4); returns ``(n_spikes, n_updates)`` with ``spikes[:n_spikes]`` the compartments that
-    spiked.
+    3-4); returns ``(n_spikes, n_updates)``, ``spikes[:n_spikes]`` the compartments that spiked.
 
     ``state`` is ``(uv, r, q, live, hit)``, ``uv`` the packed ``u`` and ``v`` (:func:`_pack`),
     ``live`` one bit per compartment, a word per block; ``q``, ``hit``, ``pending`` are rings
@@ -231,19 +230,21 @@ def advance_blocks(net, state, regs, pending, spikes, core_step, slot):
     segment, block_segments = net.segment, net.block_segments
     decay_bits, input_bits, current_bits = regs
     stride = np.int64(net.ring_stride)
-    words = stride >> (BLOCK_BITS + 6)  # pending words per slot
-    here, after = slot * words, ((slot + 1) % net.ring_slots) * words
-    q_ring, block_ring = np.uint64(slot * stride), (slot * stride) >> BLOCK_BITS
+    words, blocks = stride >> (BLOCK_BITS + 6), stride >> BLOCK_BITS  # per slot
+    after = (slot + 1) % net.ring_slots
+    # This slot's views: the loop below is the one-slot loop, its indices shared by all arrays.
+    q, hit = q[slot * stride:(slot + 1) * stride], hit[slot * blocks:(slot + 1) * blocks]
+    here, pending = pending[slot * words:(slot + 1) * words], pending[after * words:(after + 1) * words]
     n_spikes = n_updates = 0
     for word in range(words):
-        bits = pending[here + word]
-        pending[here + word] = 0
+        bits = here[word]
+        here[word] = 0
         while bits:
             j = _lowest_bit(bits)
             bits &= bits - _ONE
             b = word * 64 + j
             block_first = b << BLOCK_BITS
-            active, hit[block_ring + b] = live[b] | hit[block_ring + b], 0
+            active, hit[b] = live[b] | hit[b], 0
             alive = fired = np.uint64(0)
             for s in range(block_segments[b], block_segments[b + 1]):
                 first, size = np.uint64(segment[s, SEG_FIRST]), np.uint64(segment[s, SEG_SIZE])
@@ -256,10 +257,9 @@ def advance_blocks(net, state, regs, pending, spikes, core_step, slot):
                     c = first + i
                     packed = uv[c]
                     uc, vc, rc, spiked = advance(packed >> 32, np.int32(packed & _LOW_32), r[c],
-                                                 q[q_ring + c], mult_u, mult_v, bias, threshold,
-                                                 refract, vmin, vmax, decay_bits, input_bits,
-                                                 current_bits)
-                    uv[c], r[c], q[q_ring + c] = _pack(uc, vc), rc, 0
+                                                 q[c], mult_u, mult_v, bias, threshold, refract,
+                                                 vmin, vmax, decay_bits, input_bits, current_bits)
+                    uv[c], r[c], q[c] = _pack(uc, vc), rc, 0
                     keep = (uc != 0) | (vc != 0) | (rc != 0) | (always != 0)
                     alive |= np.uint64(keep) << (at + i)
                     fired |= np.uint64(spiked) << (at + i)
@@ -273,7 +273,7 @@ def advance_blocks(net, state, regs, pending, spikes, core_step, slot):
                 n_spikes += 1
                 fired &= fired - _ONE
             if alive:
-                pending[after + word] |= _ONE << np.uint64(j)
+                pending[word] |= _ONE << np.uint64(j)
     return n_spikes, n_updates
 
 
