@@ -221,11 +221,19 @@ def test_cli_refuses_a_refractory_net_with_exit_2_naming_the_layer(tmp_path, cap
 
 
 def test_cli_exports_netx_from_a_model_file(tmp_path, capsys):
+    """DodgeNet's definition without its weights (random, no delays) exports; with the shipped
+    weights, whose detectors use synaptic delays, netx cannot hold it and nothing is written."""
+    definition = tmp_path / "dodgenet.py"
+    definition.write_text((ROOT / "models" / "dodgenet.py").read_text())
     out = tmp_path / "d.h5"
-    assert main(["export", str(ROOT / "models" / "dodgenet.py"), "--format", "netx", "-o", str(out)]) == 0
+    assert main(["export", str(definition), "--format", "netx", "-o", str(out)]) == 0
     assert "written as grouped conv layers" in capsys.readouterr().out
     with h5py.File(out, "r") as f:
         assert len(f["layer"]) == 9
+    shipped = tmp_path / "shipped.h5"
+    assert main(["export", str(ROOT / "models" / "dodgenet.py"), "--format", "netx", "-o", str(shipped)]) == 2
+    assert "conv1 (Conv2d): synaptic delays up to 32 steps" in capsys.readouterr().err
+    assert not shipped.exists()
 
 
 def test_cli_exports_a_biased_model_with_bias_exponent_6_and_refuses_it_without(tmp_path, capsys):
