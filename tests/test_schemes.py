@@ -187,3 +187,13 @@ def test_train_cli_writes_a_scheme_state_dict(tmp_path, capsys):
     assert load_model("est-ann", out).est.n_bins == EST_BINS
     written = [p.name for p in [*tmp_path.iterdir(), *Path(summary["checkpoints"]).iterdir()]]
     assert "epoch_001.pt" in written and not [n for n in written if ".tmp-" in n]
+
+
+def test_dodgenet_weights_saved_before_the_delays_load_with_delays_zero(tmp_path, capsys):
+    from snncompiler.dodging.schemes import load_dodgenet_module, load_model
+    model = load_dodgenet_module().build()
+    old = tmp_path / "old.pt"
+    torch.save({k: v for k, v in model.state_dict().items() if k != "conv1.delay"}, old)
+    loaded = load_model("ours", old)
+    assert "no synaptic delays for conv1" in capsys.readouterr().err
+    assert not loaded.conv1.delay.any() and torch.equal(loaded.conv1.weight, model.conv1.weight)

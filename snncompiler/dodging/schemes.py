@@ -39,7 +39,7 @@ from snncompiler.dodging.train import TrainConfig, TrainResult, output_counts, p
 from snncompiler.errors import ConfigError
 from snncompiler.frontends.checkpoint import is_checkpoint
 from snncompiler.frontends.model_files import load_model as load_model_file
-from snncompiler.frontends.model_files import load_state_dict, read_torch_file
+from snncompiler.frontends.model_files import keyed_for, load_state_dict, read_torch_file
 from snncompiler.shipped import shipped_dir
 
 SCHEMES = ("ours", "ef-snn", "ef-ann", "est-ann")
@@ -156,7 +156,7 @@ def load_model(scheme: str, weights: str | Path) -> nn.Module:
         return load_model_file(weights).module
     model = build_model(scheme, initialise=False)
     try:
-        model.load_state_dict(load_state_dict(weights))
+        model.load_state_dict(keyed_for(model, load_state_dict(weights), str(weights)))
     except (RuntimeError, KeyError) as exc:
         raise ConfigError(f"{weights}: not a {scheme} state_dict ({str(exc).splitlines()[0]})",
                           [f"pass weights written by `snnc train --scheme {scheme}`"]) from exc
