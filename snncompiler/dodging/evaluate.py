@@ -214,9 +214,8 @@ def network_files(weights: Path) -> dict[str, str]:
     """The recipe's model keys for ``weights``: a self-describing checkpoint (``snnc pack``,
     ``save_checkpoint``: a DodgeNet variant such as one with synaptic delays) is the network
     itself; a plain state_dict goes with DodgeNet's definition."""
-    from snncompiler.frontends.checkpoint import is_checkpoint
-    from snncompiler.frontends.model_files import read_torch_file
-    if is_checkpoint(read_torch_file(weights)):
+    from snncompiler.frontends.checkpoint import is_checkpoint_file
+    if is_checkpoint_file(weights):
         return {"model": str(weights)}
     return {"model": str(DEFINITION), "weights": str(weights)}
 

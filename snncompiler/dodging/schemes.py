@@ -37,9 +37,9 @@ from snncompiler.dodging.motion_fit import GAIN_GRID, GainFit, fit_gains, refit_
 from snncompiler.dodging.motion_init import check_init, delay_detectors, initialise_motion
 from snncompiler.dodging.train import TrainConfig, TrainResult, output_counts, prepare_run, train
 from snncompiler.errors import ConfigError
-from snncompiler.frontends.checkpoint import is_checkpoint
+from snncompiler.frontends.checkpoint import is_checkpoint_file
 from snncompiler.frontends.model_files import load_model as load_model_file
-from snncompiler.frontends.model_files import keyed_for, load_state_dict, read_torch_file
+from snncompiler.frontends.model_files import keyed_for, load_state_dict
 from snncompiler.shipped import shipped_dir
 
 SCHEMES = ("ours", "ef-snn", "ef-ann", "est-ann")
@@ -152,7 +152,7 @@ def load_model(scheme: str, weights: str | Path) -> nn.Module:
     if not weights.is_file():
         raise ConfigError(f"no trained weights at {weights}",
                           [f"train them with `snnc train --scheme {scheme}`"])
-    if is_spiking(scheme) and is_checkpoint(read_torch_file(weights)):
+    if is_spiking(scheme) and is_checkpoint_file(weights):
         return load_model_file(weights).module
     model = build_model(scheme, initialise=False)
     try:

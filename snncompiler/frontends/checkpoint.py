@@ -34,7 +34,8 @@ from torch import nn
 from snncompiler.frontends.architecture import ARCHITECTURE_VERSION, Architecture, TimeSpec
 from snncompiler.errors import GraphError, ModelFormatError
 from snncompiler.frontends.model_checks import check_tensors
-from snncompiler.frontends.model_files import LoadedModel, check_keys, keyed_for, load_state_dict, sha256_file
+from snncompiler.frontends.model_files import (LoadedModel, check_keys, keyed_for, load_state_dict,
+                                               read_torch_file, sha256_file)
 from snncompiler.frontends.sequential import build_module, describe_module
 from snncompiler.frontends.torch_fx import trace
 from snncompiler.safe_files import write_file_atomically
@@ -57,6 +58,12 @@ class Checkpoint:
 def is_checkpoint(data: Any) -> bool:
     """Whether ``torch.load``'s result claims to be a self-describing checkpoint."""
     return isinstance(data, dict) and isinstance(data.get("format"), str) and data["format"] == CHECKPOINT_FORMAT
+
+
+def is_checkpoint_file(path: str | Path) -> bool:
+    """Whether the torch file at ``path`` (read with ``weights_only=True``) is a
+    self-describing checkpoint, rather than a bare state_dict."""
+    return is_checkpoint(read_torch_file(Path(path)))
 
 
 def _check_version(path: Path, what: str, version: Any, supported: int) -> None:

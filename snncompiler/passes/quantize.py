@@ -106,17 +106,18 @@ def synapse_weights(syn: ir.Conv2d | ir.Linear | ir.AvgPool2d | ir.SumPool2d,
     return "conv", weight, {"stride": tuple(syn.stride), "padding": (0, 0), "groups": channels}
 
 
-def _synapse_delays(syn: ir.Conv2d | ir.Linear | ir.AvgPool2d | ir.SumPool2d, weight_shape: tuple[int, ...],
+def _synapse_delays(syn: ir.Conv2d | ir.Linear | ir.AvgPool2d | ir.SumPool2d, w_int: np.ndarray,
                     regs: Registers, name: str, problems: list[str]) -> np.ndarray | None:
-    """The node's per-synapse delays as int64 (None when it has none or all are 0), checked
-    against the weight's shape and the target's ``synaptic_delay`` range."""
+    """The node's per-synapse delays as int64, checked against the integer weights' shape and
+    the target's ``synaptic_delay`` range; a zero weight's delay is stored as 0 (it means
+    nothing), and None when no non-zero weight has a delay."""
     delay = getattr(syn, "delay", None)
     if delay is None:
         return None
     delay = np.asarray(delay)
     where = f"{name} ({type(syn).__name__})"
-    if delay.shape != tuple(weight_shape):
-        problems.append(f"{where}: delays have shape {delay.shape}, the weights {tuple(weight_shape)}; "
+    if delay.shape != w_int.shape:
+        problems.append(f"{where}: delays have shape {delay.shape}, the weights {w_int.shape}; "
                         "give one delay per weight")
         return None
     if not np.issubdtype(delay.dtype, np.integer) and not np.all(np.mod(delay, 1) == 0):
@@ -129,6 +130,7 @@ def _synapse_delays(syn: ir.Conv2d | ir.Linear | ir.AvgPool2d | ir.SumPool2d, we
         problems.append(f"{where}: {int(bad.sum())} delays outside {rng.min}..{rng.max} steps "
                         f"(found {int(delay.min())}..{int(delay.max())}); the chip cannot delay a synapse longer")
         return None
+    delay = np.where(w_int != 0, delay, 0)
     return delay if delay.any() else None
 
 
@@ -245,9 +247,7 @@ def quantize_layer(layer: ir.SpikingLayer, target: Target,
                                                      layer.neuron_name, problems)
     compartment = CompartmentParams(decay_u, decay_v, vth_mant, int(neuron.refractory_steps),
                                     bias_mant, bias_exp)
-    delay = _synapse_delays(layer.synapse, w_int.shape, regs, name, problems)
-    if delay is not None:  # a zero weight's delay means nothing: stored as 0
-        delay = np.where(w_int != 0, delay, 0) if np.any(delay[w_int != 0]) else None
+    delay = _synapse_delays(layer.synapse, w_int, regs, name, problems)
     qlayer = QuantizedLayer(name=name, neuron_name=layer.neuron_name, op=type(layer.synapse).__name__,
                             kind=kind, source=layer.source, in_shape=layer.in_shape,
                             out_shape=layer.out_shape, weight=w_int, wgt_exp=exp,
