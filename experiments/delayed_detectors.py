@@ -55,7 +55,7 @@ from snncompiler.dodging.dataset import TRAIN_SET, SampleSet, load_set
 from snncompiler.dodging.evaluate import shipped_weights
 from snncompiler.dodging.motion_fit import fit_gains, refit_grid
 from snncompiler.dodging.motion_init import detector_delays, motion_kernels
-from snncompiler.dodging.train import accuracy, batch_input, count_spiking_layers, output_counts
+from snncompiler.dodging.train import accuracy, batch_input, drain_steps, output_counts
 from snncompiler.frontends.architecture import TimeSpec
 from snncompiler.frontends.checkpoint import save_checkpoint
 from snncompiler.dodging.schemes import load_dodgenet_module, load_model
@@ -100,10 +100,12 @@ def shipped_gain(model: nn.Module) -> float:
     return gain
 
 
-def first_pool_spikes(model: nn.Module, samples: SampleSet, window_ms: int, batch: int = 100) -> torch.Tensor:
-    """The first pool's spikes ``[T, n, 2, 32, 32]`` (uint8) over each window and the drain."""
+def first_pool_spikes(model: nn.Module, samples: SampleSet, window_ms: int, longest_lag: int,
+                      batch: int = 100) -> torch.Tensor:
+    """The first pool's spikes ``[T, n, 2, 32, 32]`` (uint8) over each window and the drain
+    of ``model`` with ``longest_lag`` more steps (so every variant's delays are drained)."""
     prefix = nn.Sequential(model.pool1, model.pool1_lif)
-    n_drain = count_spiking_layers(model)
+    n_drain = drain_steps(model) + longest_lag
     with torch.no_grad():
         return torch.cat([prefix(batch_input(samples, np.arange(s, min(s + batch, len(samples))),
                                              window_ms, n_drain)).to(torch.uint8)
@@ -180,10 +182,10 @@ def main() -> None:
     samples = every.subset(np.arange(min(args.n, len(every))))
     half = len(samples) // 2
     labels = samples.labels
-    pool1 = first_pool_spikes(model, samples, args.window)
+    variant_lags = [[int(v) for v in text.split(",")] for text in args.lags]
+    pool1 = first_pool_spikes(model, samples, args.window, max(max(lags) for lags in variant_lags))
     variants = []
-    for text in args.lags:
-        lags = [int(v) for v in text.split(",")]
+    for text, lags in zip(args.lags, variant_lags):
         totals = detector_totals(model, pool1, *detector_bank(lags, gain))
         readout = TotalsReadout(totals[:half], labels[:half])
         row = {"lags": lags, "spikes_per_window": float(totals.sum(1).mean()),

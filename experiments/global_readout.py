@@ -37,7 +37,7 @@ from torch import nn
 
 from snncompiler.dodging.dataset import TRAIN_SET, SampleSet, load_set
 from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
-from snncompiler.dodging.train import batch_input, count_spiking_layers
+from snncompiler.dodging.train import batch_input, drain_steps
 from snncompiler.frontends.model_files import load_model
 from snncompiler.nn import CubaLIF
 
@@ -61,7 +61,7 @@ def layer_totals(model: nn.Module, samples: SampleSet, window_ms: int,
         return hook
 
     hooks = [getattr(model, name).register_forward_hook(record(name)) for name in names]
-    n_drain = count_spiking_layers(model)
+    n_drain = drain_steps(model)
     model.eval()
     try:
         with torch.no_grad():

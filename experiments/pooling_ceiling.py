@@ -49,7 +49,7 @@ from torch import nn
 
 from snncompiler.dodging.dataset import SAMPLE_MS, TRAIN_SET, SampleSet, load_set
 from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
-from snncompiler.dodging.train import batch_input, count_spiking_layers
+from snncompiler.dodging.train import batch_input, count_spiking_layers, drain_steps
 from snncompiler.frontends.model_files import load_model
 
 POOL = 4
@@ -104,7 +104,7 @@ class Windows:
         model = load_model(DEFINITION, weights=shipped_weights(window_ms)).module
         prefix = layer_prefix(model, layer)
         depth = count_spiking_layers(prefix)
-        n_drain = count_spiking_layers(model)
+        n_drain = drain_steps(model)
         steps = window_ms + n_drain
         step_bin = np.minimum(np.maximum(np.arange(steps) - depth, 0) * bins // window_ms, bins - 1)
         voxels, counts, shape = [], [], None

@@ -36,7 +36,7 @@ target: kapoho-bay
 output: ../build/dodgenet-kapoho-bay
 time:
   steps: 30            # the paper's shortest window, W = 30 ms at one step per millisecond
-  drain_steps: null    # one per layer
+  drain_steps: null    # the latency: one per layer + each layer's longest delay (7 + 32)
   step_us: 1000
 quantization:
   weight_exponent: 0   # wgtExp of every layer; >= 0 keeps every bit

@@ -83,9 +83,11 @@ class TimeOptions(StrictOptions):
             return self
         return self.model_copy(update={"steps": DEFAULT_STEPS if window is None else window.steps})
 
-    def drain_steps_for(self, n_layers: int) -> int:
-        """Drain steps of a run: as given, or one per layer (each hop costs a step)."""
-        return n_layers if self.drain_steps is None else self.drain_steps
+    def drain_steps_for(self, latency_steps: int) -> int:
+        """Drain steps of a run: as given, or the network's latency (one step per layer plus
+        each layer's longest synaptic delay, :meth:`~snncompiler.ir.tables.Tables.latency_steps`),
+        so the last input step's spikes reach the outputs."""
+        return latency_steps if self.drain_steps is None else self.drain_steps
 
 
 class Recipe(StrictOptions):

@@ -33,7 +33,7 @@ def test_zero_lags_are_the_shipped_first_layer_without_its_delays():
     weight, delay = delayed_detectors.detector_bank([0] * 8, gain=1.0)
     assert torch.equal(weight, motion_kernels(16, 2, (3, 3))) and not delay.any()
     samples = synthesize_set("ball_indoor_normal", 2, seed=5)
-    pool1 = delayed_detectors.first_pool_spikes(model, samples, 30)
+    pool1 = delayed_detectors.first_pool_spikes(model, samples, 30, longest_lag=0)
     g1 = delayed_detectors.shipped_gain(model)
     assert g1 == pytest.approx(0.5)                       # the W = 30 fit's (dodgenet_training.md)
     totals = delayed_detectors.detector_totals(model, pool1, weight * g1, delay)

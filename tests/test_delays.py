@@ -8,6 +8,7 @@ must agree on that to the bit, and each test here fails if one stage drops or sh
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -18,6 +19,8 @@ import snncompiler
 import snncompiler.nn as snn
 from naive_tables import naive_tables
 from test_reference_sim import assert_bit_exact, random_model, small_target
+from snncompiler.cli import main
+from snncompiler.dodging.train import drain_steps
 from snncompiler.errors import ExportError, QuantizationError, UnsupportedLayerError
 from snncompiler.export.netx import write_netx
 from snncompiler.export.nir_export import graph_to_nir
@@ -131,6 +134,29 @@ def test_a_spike_through_a_delay_of_d_arrives_at_step_1_plus_d(delay, kapoho):
         np.testing.assert_array_equal(model(torch.as_tensor(x, dtype=torch.float32)).numpy(), want)
 
 
+def test_the_default_drain_is_one_step_per_layer_plus_each_layers_longest_delay(kapoho):
+    """A spike on a one-step window's only step, through delays 5 and 3 of a two-layer chain,
+    reaches the output on the last of ``2 + 5 + 3`` drain steps: the tables' latency and the
+    float model's drain agree, and one step fewer would miss it."""
+    lif = dict(current_decay=0.0, voltage_decay=0.5)
+    model = nn.Sequential(snn.Linear(1, 1, delays=True), snn.CubaLIF(**lif),
+                          snn.Linear(1, 1, delays=True), snn.CubaLIF(**lif))
+    with torch.no_grad():
+        for layer, delay in ((model[0], 5), (model[2], 3)):
+            layer.weight.fill_(2.0)
+            layer.delay.fill_(delay)
+    tables = compiled_tables(quantize(trace(model, (1,)), kapoho).qgraph, kapoho)
+    assert tables.layer_max_delays() == [5, 3]
+    assert tables.latency_steps() == drain_steps(model) == 10
+    program = load_program(tables, kapoho)
+    window = np.ones((1, 1, 1), np.int64)
+    assert simulate_tables(program, with_drain(window, 10)).spikes["2"].sum() == 1
+    assert simulate_tables(program, with_drain(window, 9)).spikes["2"].sum() == 0
+    with torch.no_grad():
+        model[2].weight.zero_()                   # a zero weight's delay does not count
+    assert drain_steps(model) == 7
+
+
 # -- random networks: float, quantized graph, naive and compiled tables ------------------------
 
 @pytest.mark.parametrize("seed", range(16))
@@ -207,6 +233,19 @@ def test_a_build_keeps_the_delays_and_verifies(tmp_path):
     report = build.verify(model)
     assert report["ok"], report
     assert report["reference_vs_chip_equivalent"]["identical"], report
+    longest = (int(model[2].delay[model[2].weight != 0].max()), int(model[5].delay.max()))
+    assert build.tables.latency_steps() == 3 + sum(longest)
+
+
+def test_inspect_shows_the_run_with_its_latency_and_each_layers_longest_delay(tmp_path, capsys):
+    snncompiler.compile(delayed_event_net(0), (2, 16, 16), output=tmp_path / "build", steps=20)
+    assert main(["inspect", str(tmp_path / "build"), "--format", "json"]) == 0
+    run = json.loads(capsys.readouterr().out)["run"]
+    assert run["longest_delay"] == {"0": 0, "2": 8, "5": 3}
+    assert run["latency_steps"] == run["drain_steps"] == 3 + 8 + 3 and run["steps"] == 20
+    assert main(["inspect", str(tmp_path / "build")]) == 0
+    assert ("then 14 drain steps (latency 14 steps: one per layer, plus the longest synaptic "
+            "delays 2 8, 5 3)") in capsys.readouterr().out
 
 
 def test_a_build_without_delays_stores_none(tmp_path):

@@ -12,7 +12,7 @@ import torch
 from conftest import ROOT
 from snncompiler.dodging.dataset import synthesize_set
 from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
-from snncompiler.dodging.train import batch_input, count_spiking_layers, output_counts
+from snncompiler.dodging.train import batch_input, drain_steps, output_counts
 from snncompiler.frontends.model_files import load_model
 
 spec = importlib.util.spec_from_file_location("global_readout", ROOT / "experiments" / "global_readout.py")
@@ -41,7 +41,7 @@ def test_the_totals_are_the_layer_spikes_over_window_and_drain(run):
     assert np.array_equal(totals["fc2_lif"], output_counts(model, samples, 30))
     prefix = torch.nn.Sequential(model.pool1, model.pool1_lif, model.conv1, model.conv1_lif)
     with torch.no_grad():
-        spikes = prefix(batch_input(samples, np.arange(3), 30, count_spiking_layers(model)))
+        spikes = prefix(batch_input(samples, np.arange(3), 30, drain_steps(model)))
     assert totals["conv1_lif"].sum() > 0
     assert np.array_equal(totals["conv1_lif"], spikes.sum(dim=(0, 3, 4)).long().numpy())
 

@@ -13,7 +13,7 @@ import torch
 from conftest import ROOT
 from snncompiler.dodging.dataset import SAMPLE_MS, synthesize_set
 from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
-from snncompiler.dodging.train import batch_input, count_spiking_layers
+from snncompiler.dodging.train import batch_input, drain_steps
 from snncompiler.frontends.model_files import load_model
 from snncompiler.nn import CubaLIF
 
@@ -80,7 +80,7 @@ def test_each_spike_of_a_layer_is_counted_once_in_its_bin(samples, layer, depth,
     model = load_model(DEFINITION, weights=shipped_weights(window_ms)).module
     prefix = pooling_ceiling.layer_prefix(model, layer)
     assert sum(isinstance(m, CubaLIF) for m in prefix) == depth
-    n_drain = count_spiking_layers(model)
+    n_drain = drain_steps(model)
     with torch.no_grad():
         spikes = prefix(batch_input(samples, np.array([1, 2]), window_ms, n_drain)).numpy()
     assert windows.channels == channels and counts.shape[1] == channels

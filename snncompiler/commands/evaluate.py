@@ -35,9 +35,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--kep", choices=("both", "on", "off"), default="both")
     parser.add_argument("--drain-steps", type=bounded(int, 0, MAX_STEPS), metavar="N",
                         help="steps run after each window before the outputs are read (default: "
-                             "one per layer, 7 for DodgeNet); a longer drain lets late evidence "
-                             "reach the outputs and delays the decision by N ms (the shipped "
-                             "DodgeNet's detector delays reach 32 steps further: 39 covers them)")
+                             "the network's latency, one per layer plus each layer's longest "
+                             "synaptic delay: 7 + 32 = 39 for the shipped DodgeNet); the "
+                             "decision comes N ms after the window, and a shorter drain cuts "
+                             "off evidence still in flight")
     parser.add_argument("--weights", help="trained weights for DodgeNet's definition (default: "
                                           "models/dodgenet_w<W>.pt, else models/dodgenet.pt), or "
                                           "a self-describing checkpoint of a DodgeNet variant")

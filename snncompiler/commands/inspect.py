@@ -33,10 +33,27 @@ def _report(folder: Path) -> tuple[dict[str, Any], str]:
     report = utilization_report(build.placement)
     report["build"] = {"path": str(folder), "compiler_version": manifest.compiler_version,
                        "schema_version": manifest.schema_version, "inputs": sorted(manifest.inputs)}
+    report["run"] = _run(build)
     model = ", ".join(sorted(manifest.inputs))
     if manifest.recipe.network is not None:
         model = "network declared in the recipe, " + (f"weights {model}" if model else "random weights")
     return report, f"build {folder} (snnc {manifest.compiler_version}, model {model})"
+
+
+def _run(build) -> dict[str, Any]:
+    """The run the build's recipe asks for, with the tables' latency and per-layer delays."""
+    time, tables = build.manifest.recipe.time, build.tables
+    latency = tables.latency_steps()
+    return {"steps": time.steps, "step_us": time.step_us, "latency_steps": latency,
+            "drain_steps": time.drain_steps_for(latency),
+            "longest_delay": {layer.name: delay for layer, delay in zip(tables.layers, tables.layer_max_delays())}}
+
+
+def _run_text(run: dict[str, Any]) -> str:
+    delays = ", ".join(f"{name} {delay}" for name, delay in run["longest_delay"].items() if delay)
+    return (f"\nrun: {run['steps']} steps of {run['step_us']} us, then {run['drain_steps']} drain steps "
+            f"(latency {run['latency_steps']} steps: one per layer"
+            f"{', plus the longest synaptic delays ' + delays if delays else ''})\n")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,4 +63,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(title)
         print(format_text(report), end="")
+        if "run" in report:
+            print(_run_text(report["run"]), end="")
     return 0

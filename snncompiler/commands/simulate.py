@@ -4,8 +4,9 @@ FILE is an integer spike raster (``.npy``, or ``.npz`` holding one array or a ``
 array; loaded with ``allow_pickle=False``) of shape ``[T, n_inputs]`` or ``[T, B, ...]``, or
 an event recording in any format :func:`snncompiler.events.read_events` reads. Events are
 resized to the network's input, binned at the build's ``time.step_us`` and sent through the
-build's event map as input addresses (paper Eq. 3). The build's drain steps (one per layer
-unless its recipe says otherwise) are appended. The decoded class is the output channel with
+build's event map as input addresses (paper Eq. 3). The build's drain steps (its latency,
+one per layer plus each layer's longest synaptic delay, unless its recipe says otherwise)
+are appended. The decoded class is the output channel with
 the most spikes (:func:`snncompiler.sim.compare.decide`); a tie is no class (-1).
 
 With ``--window-ms W`` an event recording is cut into consecutive windows of ``W`` ms, each one
@@ -85,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         draw_raster(result, args.raster)
     data = summary(result, program)
     if from_events:
-        drain = build.manifest.recipe.time.drain_steps_for(len(build.tables.layers))
+        drain = build.manifest.recipe.time.drain_steps_for(build.tables.latency_steps())
         window_ms = (spikes.shape[0] - drain) * build.manifest.recipe.time.step_us / 1000
         data["actions"] = window_actions(result.output_counts(), window_ms)
     text = data.pop("energy_text")

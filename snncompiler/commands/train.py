@@ -11,8 +11,8 @@ from snncompiler.commands import FRACTION, SEED, add_format_option, bounded, cou
 from snncompiler.dodging.dataset import TRAIN_SET, load_set
 from snncompiler.dodging.actions import DESIRED_COUNTS
 from snncompiler.dodging.motion_init import DETECTOR_LAGS, INITS, delay_detectors
-from snncompiler.dodging.schemes import SCHEMES, is_spiking, load_dodgenet_module, train_scheme
-from snncompiler.dodging.train import TrainConfig
+from snncompiler.dodging.schemes import SCHEMES, is_spiking, load_dodgenet_module, load_model, train_scheme
+from snncompiler.dodging.train import TRAINED_LAYERS, TrainConfig
 from snncompiler.errors import ConfigError
 from snncompiler.events.prepare import DEFAULT_STEP_US
 from snncompiler.frontends.architecture import TimeSpec
@@ -72,6 +72,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "opponent pair (e.g. " + ",".join(map(str, DETECTOR_LAGS)) +
                              "); with --fit-gains the later gains are fitted again after. "
                              "The output is a self-describing checkpoint of that variant")
+    parser.add_argument("--start", type=Path, default=None, metavar="WEIGHTS.pt",
+                        help="train from these weights (a checkpoint `snnc train` wrote, or a "
+                             "state_dict of the scheme's network) instead of --init's; the "
+                             "output keeps the start's architecture (its delays too)")
+    parser.add_argument("--train", dest="layers", choices=TRAINED_LAYERS, default=TrainConfig.layers,
+                        help="what the epochs train: all layers (default), or the readout alone, "
+                             "the last synapse layer on the cached spikes of the frozen layers "
+                             "before it (dodging/readout_train.py; spiking schemes, no KEP)")
     parser.add_argument("--threads", type=count(1024), default=None,
                         help="torch CPU threads (default: torch's choice; 1 is fastest on a "
                              "machine shared with other jobs)")
@@ -89,17 +97,19 @@ def lags(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"{text!r} is not comma-separated whole numbers of steps") from None
 
 
-def _checkpoint_writer(scheme: str, window_ms: int, detector_lags: tuple[int, ...] = ()):
+def _checkpoint_writer(scheme: str, window_ms: int, detector_lags: tuple[int, ...] = (),
+                       start: Path | None = None):
     """``save(state_dict, path)``, atomic: a self-describing checkpoint for a spiking scheme
-    (what ``snnc compile`` reads; its first layer with delays when ``detector_lags`` are
-    given), a plain state_dict for a float one."""
+    (what ``snnc compile`` reads: the network of ``start`` when given, else DodgeNet's, its
+    first layer with delays when ``detector_lags`` are given), a plain state_dict for a
+    float one."""
     import torch
 
     if not is_spiking(scheme):
         return lambda state, path: write_file_atomically(
             path, "the weights", lambda handle: torch.save(state, handle))
     dodgenet = load_dodgenet_module()
-    network = dodgenet.build()
+    network = dodgenet.build() if start is None else load_model(scheme, start)
     if detector_lags:
         delay_detectors(network, detector_lags)
     architecture = describe_module(network, dodgenet.INPUT_SHAPE,
@@ -113,14 +123,15 @@ def run(args: argparse.Namespace) -> int:
     config = TrainConfig(window_ms=args.window, epochs=args.epochs, batch=args.batch,
                          lr=args.lr, seed=args.seed, n_train=args.n_train,
                          kep_fraction=args.kep_fraction, init=args.init, fit_gains=args.fit_gains,
-                         detector_lags=args.detector_lags)
+                         detector_lags=args.detector_lags,
+                         start=None if args.start is None else str(args.start), layers=args.layers)
     summary_path = args.output.with_suffix(".json")
     for path in (args.output, summary_path):  # before any work
         check_output_file(path, "the training output")
     samples = load_set(args.data, TRAIN_SET)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    save = _checkpoint_writer(args.scheme, config.window_ms, config.detector_lags)
+    save = _checkpoint_writer(args.scheme, config.window_ms, config.detector_lags, args.start)
 
     checkpoints = args.checkpoint_dir or args.output.with_name(args.output.name + ".checkpoints")
     _, result = train_scheme(args.scheme, samples, config, checkpoint_dir=checkpoints,

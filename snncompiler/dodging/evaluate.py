@@ -150,11 +150,12 @@ def evaluate_set(program: ReferenceProgram, model: nn.Module | None, samples: Sa
                  drain_steps: int | None = None) -> SetResult:
     """Chip (and float, when ``model`` is given; position-only, when ``shortcut`` is given)
     success on one set (module docstring); ``drain_steps`` after each window (the build's
-    recipe's, :attr:`CompiledNetwork.drain_steps`; None: one per layer)."""
+    recipe's, :attr:`CompiledNetwork.drain_steps`; None: the tables' latency, one step per
+    layer plus each layer's longest delay)."""
     windowed = window_set(samples, window_ms, use_kep, seed)
     raw = window_set(samples, window_ms, False) if use_kep else windowed
     n_layers = len(program.tables.layers)
-    n_drain = n_layers if drain_steps is None else drain_steps
+    n_drain = program.tables.latency_steps() if drain_steps is None else drain_steps
     counts, energy_uj = chip_counts(program, windowed, window_ms, n_drain)
     labels = samples.labels
     chip_decision = decide(counts)
@@ -207,7 +208,7 @@ class CompiledNetwork:
     @property
     def drain_steps(self) -> int:
         """The drain steps the build's recipe asks for after each window."""
-        return self.build.manifest.recipe.time.drain_steps_for(len(self.build.tables.layers))
+        return self.build.manifest.recipe.time.drain_steps_for(self.build.tables.latency_steps())
 
 
 def network_files(weights: Path) -> dict[str, str]:
@@ -230,7 +231,7 @@ def compile_dodgenet(weights: Path, target: str, output: Path,
                      progress=lambda message: None, drain_steps: int | None = None) -> CompiledNetwork:
     """Compile DodgeNet with ``weights`` (see :func:`network_files`) for ``target`` into
     ``output`` and load it back; its recipe asks for ``drain_steps`` after each window
-    (None: one per layer)."""
+    (None: the network's latency, one per layer plus each layer's longest delay)."""
     if not weights.is_file():
         raise ConfigError(f"no trained weights at {weights}",
                           ["train them with `snnc train` or pass --weights"])

@@ -49,7 +49,8 @@ def result_table(results: Sequence[SetResult]) -> str:
     drains = sorted({r.drain_steps for r in results if r.drain_steps is not None})
     if drains:
         lines.append(f"Outputs read {' / '.join(map(str, drains))} steps after each window "
-                     "(the default is one per layer).")
+                     "(the default is the network's latency: one per layer plus each layer's "
+                     "longest synaptic delay).")
         lines.append("")
     leaks = sorted({(r.set_name, r.window_ms) for r in results
                     if r.position_only_success is not None and r.position_only_success > LEAK_LIMIT})

@@ -35,7 +35,7 @@ from torch import nn
 
 from snncompiler.dodging.dataset import SampleSet
 from snncompiler.dodging.motion_init import GAINS, initialise_motion, set_layer_gain, synapse_layers
-from snncompiler.dodging.train import accuracy, batch_input, count_spiking_layers
+from snncompiler.dodging.train import accuracy, batch_input, drain_steps
 from snncompiler.errors import ConfigError
 
 #: The grid searched per gain: the default times these factors.
@@ -106,11 +106,11 @@ def fit_gains(model: nn.Module, samples: SampleSet, indices: np.ndarray, window_
         raise ConfigError("the gain grid needs four non-empty lists of positive gains")
     indices = np.asarray(indices)
     prefix, conv1_stage, conv2_stage, linear_stage = _stages(model)
-    n_drain = count_spiking_layers(model)
     labels = samples.labels[indices]
     model.eval()
     with torch.no_grad():
         initialise_motion(model)
+        n_drain = drain_steps(model)
         first = [prefix(batch_input(samples, indices[s:s + batch], window_ms, n_drain)).to(torch.uint8)
                  for s in range(0, indices.size, batch)]
         scores: dict[tuple[float, ...], float] = {}

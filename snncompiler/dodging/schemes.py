@@ -10,8 +10,8 @@ ef-ann     :func:`~.baselines.build_ef_ann`, float CNN   the standardised event 
 est-ann    :func:`~.baselines.build_est_ann`             the event spike tensor (learnt kernel)
 =========  ===========================================  ======================================
 
-The spiking schemes train with Eq. 9 (:func:`~snncompiler.dodging.train.train`) and run on
-the chip like ours (compiled by snnc, simulated by the reference simulator); the float ones
+The spiking schemes train with Eq. 9 (:func:`~snncompiler.dodging.train.train`; the readout
+alone: :func:`~snncompiler.dodging.readout_train.train_readout`) and run on the chip like ours (compiled by snnc, simulated by the reference simulator); the float ones
 train with cross-entropy (:func:`~snncompiler.dodging.ann_train.train_ann`). Weights are read
 with ``torch.load(..., weights_only=True)``: a self-describing checkpoint (what ``snnc train``
 writes for the spiking schemes) or a plain ``state_dict`` (the float schemes).
@@ -35,7 +35,8 @@ from snncompiler.dodging.baselines import build_ef_ann, build_est_ann
 from snncompiler.dodging.dataset import SampleSet
 from snncompiler.dodging.motion_fit import GAIN_GRID, GainFit, fit_gains, refit_grid
 from snncompiler.dodging.motion_init import check_init, delay_detectors, initialise_motion
-from snncompiler.dodging.train import TrainConfig, TrainResult, output_counts, prepare_run, train
+from snncompiler.dodging.readout_train import train_readout
+from snncompiler.dodging.train import TRAINED_LAYERS, TrainConfig, TrainResult, output_counts, prepare_run, train
 from snncompiler.errors import ConfigError
 from snncompiler.frontends.checkpoint import is_checkpoint_file
 from snncompiler.frontends.model_files import load_model as load_model_file
@@ -89,18 +90,25 @@ def train_scheme(scheme: str, samples: SampleSet, config: TrainConfig,
                  ) -> tuple[nn.Module, TrainResult]:
     """Build and train ``scheme``'s network under ``config`` (same policy for all); every
     epoch's state goes to ``save_state(state, checkpoint_dir / "epoch_NNN.pt")``."""
-    model = build_model(scheme, config.seed)
+    if config.layers not in TRAINED_LAYERS:
+        raise ConfigError(f"unknown layers {config.layers!r} to train", [f"give one of {', '.join(TRAINED_LAYERS)}"])
+    if config.start is not None and (config.init != "random" or config.fit_gains or config.detector_lags):
+        raise ConfigError("--start gives the weights to train from; --init, --fit-gains and "
+                          "--detector-lags would set them again", ["give --start or those, not both"])
+    model = build_model(scheme, config.seed) if config.start is None else load_model(scheme, config.start)
     if is_spiking(scheme):
         config = replace(config, input=SPIKE_INPUT[scheme])
         start = motion_start(model, samples, config, verbose) if check_init(config.init) == "motion" else None
         if start is None and (config.fit_gains or config.detector_lags):
             option = "--fit-gains" if config.fit_gains else "--detector-lags"
             raise ConfigError(f"{option} sets the motion start: give --init motion")
-        result = train(model, samples, config, checkpoint_dir, verbose, save_state)
-        result.start = start or None
+        trainer = train_readout if config.layers == "readout" else train
+        result = trainer(model, samples, config, checkpoint_dir, verbose, save_state)
+        result.start = start or ({"weights": config.start} if config.start else None)
         return model, result
-    if config.kep_fraction or config.fit_gains:
-        option = "--kep-fraction" if config.kep_fraction else "--fit-gains"
+    if config.kep_fraction or config.fit_gains or config.layers != "all":
+        option = ("--kep-fraction" if config.kep_fraction else
+                  "--fit-gains" if config.fit_gains else "--train readout")
         raise ConfigError(f"{option} applies to the spiking schemes, not to {scheme}")
     return model, train_ann(model, samples, config, checkpoint_dir, verbose, save_state)
 

@@ -1,11 +1,11 @@
 r"""Train DodgeNet on the synthetic indoor normal-light balls (paper section III-C).
 
 Each sample's last ``W`` ms, binned into ``T = W`` one-millisecond steps (time-major
-``[T, B, 2, 128, 128]``), is followed by as many zero drain steps as the network has spiking
-layers (each layer delays by one step, DESIGN section 4), and the loss is Eq. 9
-(:func:`~snncompiler.dodging.loss.spike_count_loss`) on the output spike counts over the whole
-run, with the desired counts of Table 3. Adam, learning rate 0.001, the surrogate of Eq. 19
-(built into :class:`~snncompiler.nn.CubaLIF`).
+``[T, B, 2, 128, 128]``), is followed by zero drain steps: one per spiking layer (each layer
+delays by one step, DESIGN section 4) plus each delayed layer's longest synaptic delay
+(:func:`drain_steps`). The loss is Eq. 9 (:func:`~snncompiler.dodging.loss.spike_count_loss`)
+on the output spike counts over the whole run, with the desired counts of Table 3. Adam,
+learning rate 0.001, the surrogate of Eq. 19 (built into :class:`~snncompiler.nn.CubaLIF`).
 
 The training set is split once, seeded: the last ``val_fraction`` of a permutation is held out
 for validation, which picks the best epoch. The start is validated too, as epoch 0, and is kept
@@ -64,6 +64,8 @@ class TrainConfig:
     init: str = "random"  # start of the spiking schemes (dodging.motion_init.INITS)
     fit_gains: int = 0  # with init "motion": fit its gains on this many training samples
     detector_lags: tuple[int, ...] = ()  # with init "motion": delay the detectors' inhibition
+    start: str | None = None  # train from these weights instead of ``init``'s (a file)
+    layers: str = "all"  # what the epochs train: "all" layers or the "readout" alone (TRAINED_LAYERS)
 
 
 @dataclass
@@ -83,9 +85,23 @@ class TrainResult:
 
 
 def count_spiking_layers(model: nn.Module) -> int:
-    """The number of :class:`CubaLIF` layers, hence of drain steps."""
+    """The number of :class:`CubaLIF` layers."""
     return sum(isinstance(m, CubaLIF) for m in model.modules())
 
+
+def drain_steps(model: nn.Module) -> int:
+    r"""Zero steps after a window that let its last input reach the outputs: one per spiking
+    layer plus, per delayed layer, the longest delay of a non-zero weight,
+    :math:`L + \sum_l D_l` (the latency of a chain, as
+    :meth:`~snncompiler.ir.tables.Tables.latency_steps` on the compiled network)."""
+    delays = [int((m.delay * (m.weight != 0)).max()) for m in model.modules()
+              if getattr(m, "delay", None) is not None and m.delay.numel()]
+    return count_spiking_layers(model) + sum(delays)
+
+
+#: What ``TrainConfig.layers`` may say: every layer, or the last synapse layer alone
+#: (:mod:`snncompiler.dodging.readout_train`).
+TRAINED_LAYERS = ("all", "readout")
 
 #: Third seed word of the per-epoch KEP draw (keeps it apart from the batch-order stream).
 KEP_STREAM = 1
@@ -112,9 +128,9 @@ def output_counts(model: nn.Module, samples: SampleSet, window_ms: float, batch:
                   indices: np.ndarray | None = None, encoding: str = "events",
                   n_drain: int | None = None) -> np.ndarray:
     """Output spike counts ``[n, 2]`` (int64) of the float model over each window and
-    ``n_drain`` steps after it (None: one per spiking layer), no gradient."""
+    ``n_drain`` steps after it (None: :func:`drain_steps`), no gradient."""
     indices = np.arange(len(samples)) if indices is None else np.asarray(indices)
-    n_drain = count_spiking_layers(model) if n_drain is None else n_drain
+    n_drain = drain_steps(model) if n_drain is None else n_drain
     counts = []
     model.eval()
     with torch.no_grad():
@@ -192,7 +208,7 @@ def train_epoch(model: nn.Module, optimizer: torch.optim.Optimizer, samples: Sam
     ``config.kep_fraction`` (:func:`kep_mask`).
     """
     n_true, n_false = desired_counts(config.window_ms)
-    n_drain = count_spiking_layers(model)
+    n_drain = drain_steps(model)
     order = np.random.default_rng([config.seed, epoch]).permutation(indices)
     use_kep = (None if kep_samples is None else
                kep_mask(len(samples), config.kep_fraction, config.seed, epoch))

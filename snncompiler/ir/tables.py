@@ -278,6 +278,30 @@ class Tables:
                 return index
         raise KeyError(name)
 
+    def layer_max_delays(self) -> list[int]:
+        """Per layer (in ``layers`` order), the longest delay of a synapse into its neurons:
+        axon ``a`` delivers list ``list[a]`` to compartments ``base[a] + offset``."""
+        longest = np.zeros(len(self.layers), np.int64)
+        for core in self.cores:
+            syn, axons = core.synapses, core.input_axons
+            if not syn.delay.any():
+                continue
+            lengths = np.diff(syn.ptr)[axons.list]
+            synapse = expand_ranges(syn.ptr[axons.list], lengths)
+            compartment = np.repeat(axons.base, lengths) + syn.offset[synapse]
+            np.maximum.at(longest, core.compartments.layer[compartment], syn.delay[synapse])
+        return longest.tolist()
+
+    def latency_steps(self) -> int:
+        """Steps from an input spike to the last output spike it can cause: the longest path
+        through the layers, each hop costing :math:`1 + D_l` (one step per layer, DESIGN
+        section 4, plus the layer's longest synaptic delay :math:`D_l`). It is the default
+        drain of a run; without delays it is the number of layers of a chain."""
+        depth: dict[str, int] = {self.input_name: 0}
+        for layer, delay in zip(self.layers, self.layer_max_delays()):
+            depth[layer.name] = depth[layer.source] + 1 + delay
+        return max(depth.values())
+
     def core_index(self) -> dict[tuple[int, int], int]:
         """``(chip_id, core_id) -> position in cores``."""
         return {(c.chip_id, c.core_id): i for i, c in enumerate(self.cores)}

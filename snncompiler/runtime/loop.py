@@ -52,7 +52,7 @@ class Runtime:
         self.step_us = time_options.step_us
         program = load_program(self.build.tables, self.build.target)
         self.runner = WindowRunner(ReferenceSession(program), window_ms, self.step_us,
-                                   time_options.drain_steps_for(len(self.build.tables.layers)),
+                                   time_options.drain_steps_for(self.build.tables.latency_steps()),
                                    kep)
         self.assembler = StepAssembler(width, height, self.step_us)
 

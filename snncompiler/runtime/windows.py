@@ -4,10 +4,10 @@ Window ``w`` is the steps ``w T .. (w + 1) T - 1`` (``T = W / \Delta``), i.e. th
 ``[t_0 + w W, t_0 + (w + 1) W)``: the windows of ``snnc simulate --window-ms W``. Each window
 is one sample: the network starts it at rest. Without KEP each step enters the network as
 soon as it is closed (:class:`~snncompiler.sim.session.ReferenceSession`, one call per
-step), so at the window's end only the drain steps (one per layer) are left to run. With
-KEP the window's events are needed whole (Eq. 4-7 look at all of them): they are kept, and
-at the window's end reduced (seeded with the window index, as ``snnc simulate --kep``),
-binned and stepped.
+step), so at the window's end only the drain steps (the network's latency: one per layer
+plus each layer's longest synaptic delay) are left to run. With KEP the window's events are
+needed whole (Eq. 4-7 look at all of them): they are kept, and at the window's end reduced
+(seeded with the window index, as ``snnc simulate --kep``), binned and stepped.
 
 At the end of a window: the output counts over its steps and the drain steps, the Eq. 21
 action (:func:`snncompiler.dodging.actions.window_actions`), and the latencies from the

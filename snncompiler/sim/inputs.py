@@ -116,7 +116,7 @@ def input_spikes(data: np.ndarray | EventStream, tables: Tables, time: TimeOptio
         raise SimulationInputError(f"{what}: a spike raster is [T, n_inputs] or [T, B, ...], "
                                    f"not {raster.ndim}-d")
     check_run_size(what, raster.shape[0], raster.shape[1], raster.shape[2:])
-    return with_drain(raster.astype(np.int64), time.drain_steps_for(len(tables.layers))), from_events
+    return with_drain(raster.astype(np.int64), time.drain_steps_for(tables.latency_steps())), from_events
 
 
 def random_inputs(tables: Tables, time: TimeOptions, seed: int, samples: int,
@@ -125,11 +125,11 @@ def random_inputs(tables: Tables, time: TimeOptions, seed: int, samples: int,
     with probability ``rate`` at each of the recipe's ``time.steps`` steps."""
     if samples < 1 or not 0.0 < rate <= 1.0:
         raise ConfigError(f"samples must be >= 1 and the rate in (0, 1], got {samples} and {rate}")
-    check_run_size("the random inputs", time.steps + time.drain_steps_for(len(tables.layers)),
+    check_run_size("the random inputs", time.steps + time.drain_steps_for(tables.latency_steps()),
                    samples, tables.input_shape)
     rng = np.random.default_rng(seed)
     spikes = (rng.random((time.steps, samples, *tables.input_shape)) < rate).astype(np.int64)
-    return with_drain(spikes, time.drain_steps_for(len(tables.layers)))
+    return with_drain(spikes, time.drain_steps_for(tables.latency_steps()))
 
 
 def run_input(program: ReferenceProgram, spikes: np.ndarray, from_events: bool) -> ReferenceRun:

@@ -65,7 +65,8 @@ def check_input_spikes(qgraph: QuantizedGraph, input_spikes: np.ndarray) -> np.n
 
 
 def with_drain(input_spikes: np.ndarray, n_drain_steps: int) -> np.ndarray:
-    """Append ``n_drain_steps`` silent steps (DESIGN section 4: one per layer)."""
+    """Append ``n_drain_steps`` silent steps (DESIGN section 4: one per layer, plus each
+    layer's longest synaptic delay)."""
     pad = np.zeros((n_drain_steps, *input_spikes.shape[1:]), dtype=input_spikes.dtype)
     return np.concatenate([input_spikes, pad], axis=0)
 
