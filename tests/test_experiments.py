@@ -9,6 +9,8 @@ import pytest
 import torch
 
 from snncompiler.cli import main
+from snncompiler.dodging import experiments
+from snncompiler.dodging.evaluate import chip_run
 from snncompiler.dodging.experiments import chip_subset, outcome
 from snncompiler.dodging.schemes import SCHEMES, build_model
 from snncompiler.report.experiments import experiment_markdown
@@ -62,12 +64,20 @@ def tiny_models(tmp_path_factory, dodgenet):
             with torch.no_grad():  # strong enough that the output layer spikes
                 for index, gain in ((2, 3.0), (6, 3.0), (11, 4.0), (13, 8.0)):
                     model[index].weight.mul_(gain)
+                if scheme == "ours":
+                    model.conv1.delay.fill_(3)  # the chip must drain 7 + 3 steps
         torch.save(model.state_dict(), folder / f"{scheme}_w30.pt")
     return folder
 
 
 @pytest.mark.slow
-def test_experiment_all_on_a_tiny_run(tiny_models, tmp_path, capsys):
+def test_experiment_all_on_a_tiny_run(tiny_models, tmp_path, capsys, monkeypatch):
+    drains = {}
+
+    def recording_chip_run(program, samples, window_ms, n_drain, **options):
+        drains[samples.name] = drains.get(samples.name, set()) | {(program.tables.latency_steps(), n_drain)}
+        return chip_run(program, samples, window_ms, n_drain, **options)
+    monkeypatch.setattr(experiments, "chip_run", recording_chip_run)
     data = tmp_path / "data"
     assert main(["dataset", "synth", "-o", str(data), "--n", "3"]) == 0
     out = tmp_path / "out"
@@ -75,6 +85,7 @@ def test_experiment_all_on_a_tiny_run(tiny_models, tmp_path, capsys):
                  str(tiny_models), "--windows", "30", "--chip-n", "ef-snn=2"])
     assert code == 0
     capsys.readouterr()
+    assert set().union(*drains.values()) == {(10, 10), (7, 7)}  # ours delayed, ef-snn not
     for name in ("fig6", "table4", "table5", "table6"):
         table = json.loads((out / f"{name}.json").read_text())
         assert (out / f"{name}.md").read_text() == experiment_markdown(table)

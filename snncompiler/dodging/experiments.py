@@ -150,7 +150,7 @@ class Runner:
         compiled = self.compiled(scheme, window)
         subset = chip_subset(len(samples), self.chip_n.get(scheme), self.seed, samples.name)
         chosen = samples.subset(subset)
-        run = chip_run(compiled.program, chosen, window, len(compiled.program.tables.layers),
+        run = chip_run(compiled.program, chosen, window, compiled.drain_steps,
                        encoding=SPIKE_INPUT[scheme],
                        progress=lambda done: self.progress(f"  chip {done}/{len(subset)}"))
         decided = decide(run.counts)
