@@ -16,7 +16,8 @@ from snncompiler.dodging.motion_init import initialise_motion
 from snncompiler.dodging.readout_train import prefix_spikes, readout_counts, split_readout, train_readout
 from snncompiler.dodging.evaluate import shipped_weights
 from snncompiler.dodging.schemes import load_dodgenet_module, load_model, train_scheme
-from snncompiler.dodging.train import TrainConfig, accuracy, batch_input, drain_steps, output_counts, split_indices
+from snncompiler.dodging.train import (TrainConfig, accuracy, batch_input, drain_steps, kep_windows, output_counts,
+                                       split_indices)
 from snncompiler.errors import ConfigError
 
 WINDOW = 30
@@ -76,9 +77,30 @@ def test_training_the_readout_teaches_a_silent_one_and_leaves_the_rest(balls):
     assert all(p.requires_grad for p in model.parameters())
 
 
+def test_kep_aware_readout_training_validates_and_trains_on_the_key_events_too(balls):
+    """With ``kep_fraction`` the start's validation has a key-event score equal to the whole
+    network's on the key events, the score is the mix, and the epochs see key events (a
+    readout trained on key events only differs from one trained on raw windows only)."""
+    model = load_model("ours", shipped_weights(WINDOW))
+    config = TrainConfig(window_ms=WINDOW, epochs=1, batch=8, lr=0.01, val_fraction=0.25,
+                         n_train=16, layers="readout", kep_fraction=0.5)
+    start = train_readout(model, balls, config, verbose=False).history[0]
+    _, val_idx = split_indices(16, 0.25, 0)
+    kep = kep_windows(balls.subset(np.arange(16)), WINDOW, 0)
+    assert start["val_kep_accuracy"] == accuracy(output_counts(model, kep, WINDOW, indices=val_idx),
+                                                 balls.labels[val_idx])
+    assert start["val_score"] == pytest.approx(0.5 * start["val_accuracy"] + 0.5 * start["val_kep_accuracy"])
+    trained = {}
+    for fraction in (1.0, 0.0):
+        model = load_model("ours", shipped_weights(WINDOW))
+        train_readout(model, balls, dataclasses.replace(config, kep_fraction=fraction), verbose=False)
+        trained[fraction] = model.fc2.weight.detach()
+    assert not torch.equal(trained[1.0], trained[0.0])
+
+
 def test_readout_training_refuses_what_it_cannot_do(balls):
-    with pytest.raises(ConfigError, match="--kep-fraction"):
-        train_readout(motion_dodgenet(), balls, TrainConfig(window_ms=WINDOW, layers="readout", kep_fraction=0.5))
+    with pytest.raises(ConfigError, match="kep_fraction"):
+        train_readout(motion_dodgenet(), balls, TrainConfig(window_ms=WINDOW, layers="readout", kep_fraction=1.5))
     with pytest.raises(ConfigError, match="--train readout applies to the spiking schemes"):
         train_scheme("ef-ann", balls, TrainConfig(window_ms=WINDOW, epochs=1, layers="readout"))
     with pytest.raises(ConfigError, match="unknown layers"):

@@ -79,7 +79,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--train", dest="layers", choices=TRAINED_LAYERS, default=TrainConfig.layers,
                         help="what the epochs train: all layers (default), or the readout alone, "
                              "the last synapse layer on the cached spikes of the frozen layers "
-                             "before it (dodging/readout_train.py; spiking schemes, no KEP)")
+                             "before it (dodging/readout_train.py; spiking schemes)")
     parser.add_argument("--threads", type=count(1024), default=None,
                         help="torch CPU threads (default: torch's choice; 1 is fastest on a "
                              "machine shared with other jobs)")

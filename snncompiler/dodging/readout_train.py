@@ -17,8 +17,10 @@ forward and backward pass. The split into training and validation samples, the v
 of the start as epoch 0, the choice of the best epoch and the per-epoch checkpoints are
 those of :func:`snncompiler.dodging.train.train`, and the batch order is its seeded one.
 
-Key-event (KEP) augmentation is refused here: its per-epoch draw between a sample's raw
-window and its key events would need a second cache.
+Key-event (KEP) augmentation (``kep_fraction`` = F > 0) is ``train``'s too: every sample's
+key events are cached beside its raw window, sample ``i`` of epoch ``e`` trains on its key
+events when :func:`~snncompiler.dodging.train.kep_mask` says so, and the validation score
+is :math:`(1 - F)\,acc_{raw} + F\,acc_{KEP}`.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from snncompiler.dodging.actions import desired_counts
 from snncompiler.dodging.dataset import SampleSet
 from snncompiler.dodging.loss import spike_count_loss
 from snncompiler.dodging.train import (TrainConfig, TrainResult, accuracy, batch_input, drain_steps,
-                                       prepare_run, run_epochs)
+                                       kep_mask, kep_windows, prepare_run, run_epochs)
 from snncompiler.errors import ConfigError
 
 #: Synapse layers: the last one of a network is its readout's.
@@ -85,14 +87,16 @@ def train_readout(model: nn.Module, samples: SampleSet, config: TrainConfig,
                   checkpoint_dir: str | Path | None = None, verbose: bool = True,
                   save_state: Callable[[dict, Path], None] = torch.save) -> TrainResult:
     """Train ``model``'s readout in place (module docstring); the rest stays as it is."""
-    if config.kep_fraction:
-        raise ConfigError("--kep-fraction cannot be combined with --train readout",
-                          ["train the whole network (--train all) to augment with key events"])
     n_true, n_false = desired_counts(config.window_ms)
+    kep_mask(0, config.kep_fraction, config.seed, 0)  # refuse a bad fraction up front
     prefix, readout = split_readout(model)
     train_idx, val_idx = prepare_run(samples, config)
     n_drain = drain_steps(model)
     model.eval()
+    sources = {"raw": samples}
+    if config.kep_fraction > 0:
+        n = len(train_idx) + len(val_idx)
+        sources["kep"] = kep_windows(samples.subset(np.arange(n)), config.window_ms, config.seed)
 
     def show(what: str) -> Callable[[int, int], None] | None:
         """A progress line per tenth of the samples."""
@@ -107,7 +111,9 @@ def train_readout(model: nn.Module, samples: SampleSet, config: TrainConfig,
                       file=sys.stderr, flush=True)
         return progress
     train_spikes, val_spikes = (
-        prefix_spikes(prefix, samples, idx, config.window_ms, n_drain, config.input, config.batch, show(what))
+        {kind: prefix_spikes(prefix, source, idx, config.window_ms, n_drain, config.input,
+                             config.batch, show(f"{what} ({kind})"))
+         for kind, source in sources.items()}
         for idx, what in ((train_idx, "training"), (val_idx, "validation")))
     train_labels = torch.from_numpy(samples.labels[train_idx])
     for parameter in prefix.parameters():
@@ -115,20 +121,35 @@ def train_readout(model: nn.Module, samples: SampleSet, config: TrainConfig,
     optimizer = torch.optim.Adam([p for p in readout.parameters() if p.requires_grad], lr=config.lr)
 
     def validation() -> dict:
+        """As :func:`~snncompiler.dodging.train.validate`, on the cached spikes."""
         if not len(val_idx):
             return {}
-        score = accuracy(readout_counts(readout, val_spikes), samples.labels[val_idx])
-        return {"val_accuracy": score, "val_score": score}
+        scores = {kind: accuracy(readout_counts(readout, spikes), samples.labels[val_idx])
+                  for kind, spikes in val_spikes.items()}
+        row = {"val_accuracy": scores["raw"]}
+        if "kep" not in scores:
+            return row | {"val_score": scores["raw"]}
+        return row | {"val_kep_accuracy": scores["kep"],
+                      "val_score": (1 - config.kep_fraction) * scores["raw"] + config.kep_fraction * scores["kep"]}
+
+    def batch_spikes(chunk: torch.Tensor, use_kep: np.ndarray) -> torch.Tensor:
+        """The cached spikes of training positions ``chunk``: key events where ``use_kep``."""
+        raw = train_spikes["raw"][:, chunk]
+        if "kep" not in train_spikes:
+            return raw
+        mask = torch.from_numpy(use_kep[train_idx[chunk.numpy()]]).view(1, -1, *[1] * (raw.dim() - 2))
+        return torch.where(mask, train_spikes["kep"][:, chunk], raw)
 
     def epoch_fn(epoch: int) -> dict:
         if epoch == 0:
             return {"epoch": 0} | validation()
         order = np.random.default_rng([config.seed, epoch]).permutation(len(train_idx))
+        use_kep = kep_mask(len(samples), config.kep_fraction, config.seed, epoch)
         losses, start = [], time.perf_counter()
         readout.train()
         for first in range(0, len(order), config.batch):
             chunk = torch.from_numpy(order[first:first + config.batch])
-            counts = readout(train_spikes[:, chunk].float()).sum(0)
+            counts = readout(batch_spikes(chunk, use_kep).float()).sum(0)
             loss = spike_count_loss(counts, train_labels[chunk], n_true, n_false)
             optimizer.zero_grad()
             loss.backward()
