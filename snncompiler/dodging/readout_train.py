@@ -38,7 +38,7 @@ from snncompiler.dodging.actions import desired_counts
 from snncompiler.dodging.dataset import SampleSet
 from snncompiler.dodging.loss import spike_count_loss
 from snncompiler.dodging.train import (TrainConfig, TrainResult, accuracy, batch_input, drain_steps,
-                                       kep_mask, kep_windows, prepare_run, run_epochs)
+                                       kep_mask, kep_windows, prepare_run, run_epochs, validation_row)
 from snncompiler.errors import ConfigError
 
 #: Synapse layers: the last one of a network is its readout's.
@@ -83,6 +83,18 @@ def readout_counts(readout: nn.Module, spikes: torch.Tensor, batch: int = 256) -
                                for s in range(0, spikes.shape[1], batch)])
 
 
+def _tenths(what: str) -> Callable[[int, int], None]:
+    """``progress(done, total)`` that prints a line per tenth of the samples cached."""
+    shown = [-1]
+
+    def progress(done: int, total: int) -> None:
+        if done * 10 // total > shown[0]:
+            shown[0] = done * 10 // total
+            print(f"caching the {what} samples' spikes into the readout: {done}/{total}",
+                  file=sys.stderr, flush=True)
+    return progress
+
+
 def train_readout(model: nn.Module, samples: SampleSet, config: TrainConfig,
                   checkpoint_dir: str | Path | None = None, verbose: bool = True,
                   save_state: Callable[[dict, Path], None] = torch.save) -> TrainResult:
@@ -98,21 +110,9 @@ def train_readout(model: nn.Module, samples: SampleSet, config: TrainConfig,
         n = len(train_idx) + len(val_idx)
         sources["kep"] = kep_windows(samples.subset(np.arange(n)), config.window_ms, config.seed)
 
-    def show(what: str) -> Callable[[int, int], None] | None:
-        """A progress line per tenth of the samples."""
-        if not verbose:
-            return None
-        shown = [-1]
-
-        def progress(done: int, total: int) -> None:
-            if done * 10 // total > shown[0]:
-                shown[0] = done * 10 // total
-                print(f"caching the {what} samples' spikes into the readout: {done}/{total}",
-                      file=sys.stderr, flush=True)
-        return progress
     train_spikes, val_spikes = (
         {kind: prefix_spikes(prefix, source, idx, config.window_ms, n_drain, config.input,
-                             config.batch, show(f"{what} ({kind})"))
+                             config.batch, _tenths(f"{what} ({kind})") if verbose else None)
          for kind, source in sources.items()}
         for idx, what in ((train_idx, "training"), (val_idx, "validation")))
     train_labels = torch.from_numpy(samples.labels[train_idx])
@@ -126,11 +126,7 @@ def train_readout(model: nn.Module, samples: SampleSet, config: TrainConfig,
             return {}
         scores = {kind: accuracy(readout_counts(readout, spikes), samples.labels[val_idx])
                   for kind, spikes in val_spikes.items()}
-        row = {"val_accuracy": scores["raw"]}
-        if "kep" not in scores:
-            return row | {"val_score": scores["raw"]}
-        return row | {"val_kep_accuracy": scores["kep"],
-                      "val_score": (1 - config.kep_fraction) * scores["raw"] + config.kep_fraction * scores["kep"]}
+        return validation_row(scores["raw"], scores.get("kep"), config.kep_fraction)
 
     def batch_spikes(chunk: torch.Tensor, use_kep: np.ndarray) -> torch.Tensor:
         """The cached spikes of training positions ``chunk``: key events where ``use_kep``."""

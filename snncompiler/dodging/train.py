@@ -238,17 +238,20 @@ def validate(model: nn.Module, samples: SampleSet, val_idx: np.ndarray, config: 
     plus ``val_score``: their mix :math:`(1 - F) acc_{raw} + F acc_{KEP}` (module docstring)."""
     if not len(val_idx):
         return {}
-    counts = output_counts(model, samples, config.window_ms, config.batch, val_idx,
-                           config.input)
-    row = {"val_accuracy": accuracy(counts, samples.labels[val_idx])}
-    if kep_samples is None:
-        return row | {"val_score": row["val_accuracy"]}
-    counts = output_counts(model, kep_samples, config.window_ms, config.batch, val_idx,
-                           config.input)
-    row["val_kep_accuracy"] = accuracy(counts, samples.labels[val_idx])
-    score = ((1 - config.kep_fraction) * row["val_accuracy"]
-             + config.kep_fraction * row["val_kep_accuracy"])
-    return row | {"val_score": score}
+    def score(source: SampleSet) -> float:
+        counts = output_counts(model, source, config.window_ms, config.batch, val_idx, config.input)
+        return accuracy(counts, samples.labels[val_idx])
+    return validation_row(score(samples), None if kep_samples is None else score(kep_samples),
+                          config.kep_fraction)
+
+
+def validation_row(raw: float, kep: float | None, kep_fraction: float) -> dict:
+    """``val_accuracy`` (raw windows), ``val_kep_accuracy`` (key events, when measured) and
+    ``val_score``, :math:`(1 - F) acc_{raw} + F acc_{KEP}` (``acc_{raw}`` without KEP)."""
+    if kep is None:
+        return {"val_accuracy": raw, "val_score": raw}
+    return {"val_accuracy": raw, "val_kep_accuracy": kep,
+            "val_score": (1 - kep_fraction) * raw + kep_fraction * kep}
 
 
 def train(model: nn.Module, samples: SampleSet, config: TrainConfig,
