@@ -116,7 +116,8 @@ def train_readout(model: nn.Module, samples: SampleSet, config: TrainConfig,
          for kind, source in sources.items()}
         for idx, what in ((train_idx, "training"), (val_idx, "validation")))
     train_labels = torch.from_numpy(samples.labels[train_idx])
-    for parameter in prefix.parameters():
+    frozen = [parameter for parameter in prefix.parameters() if parameter.requires_grad]
+    for parameter in frozen:
         parameter.requires_grad_(False)
     optimizer = torch.optim.Adam([p for p in readout.parameters() if p.requires_grad], lr=config.lr)
 
@@ -159,5 +160,5 @@ def train_readout(model: nn.Module, samples: SampleSet, config: TrainConfig,
     try:
         return run_epochs(model, config, epoch_fn, checkpoint_dir, verbose, save_state, first_epoch=0)
     finally:
-        for parameter in prefix.parameters():
+        for parameter in frozen:
             parameter.requires_grad_(True)

@@ -11,8 +11,9 @@ est-ann    :func:`~.baselines.build_est_ann`             the event spike tensor 
 =========  ===========================================  ======================================
 
 The spiking schemes train with Eq. 9 (:func:`~snncompiler.dodging.train.train`; the readout
-alone: :func:`~snncompiler.dodging.readout_train.train_readout`) and run on the chip like ours (compiled by snnc, simulated by the reference simulator); the float ones
-train with cross-entropy (:func:`~snncompiler.dodging.ann_train.train_ann`). Weights are read
+alone: :func:`~snncompiler.dodging.readout_train.train_readout`) and run on the chip like ours
+(compiled by snnc, simulated by the reference simulator); the float ones train with
+cross-entropy (:func:`~snncompiler.dodging.ann_train.train_ann`). Weights are read
 with ``torch.load(..., weights_only=True)``: a self-describing checkpoint (what ``snnc train``
 writes for the spiking schemes) or a plain ``state_dict`` (the float schemes).
 """
