@@ -113,7 +113,8 @@ def main() -> None:
     program = load_program(tables, target)
     load_s = time.perf_counter() - start
     rng = np.random.default_rng(0)
-    inputs = [clustered_events(rng, input_shape, len(qgraph.layers)) for _ in range(args.runs)]
+    n_drain = tables.latency_steps()
+    inputs = [clustered_events(rng, input_shape, n_drain) for _ in range(args.runs)]
     start = time.perf_counter()
     simulate_tables(program, inputs[0])
     print(f"load_program {load_s * 1e3:.0f} ms; JIT warm-up (first run) {time.perf_counter() - start:.2f} s")
@@ -131,7 +132,7 @@ def main() -> None:
     same = all(np.array_equal(r.spikes[k], q.spikes[k]) and np.array_equal(e.spikes[k], q.spikes[k])
                for r, e, q in zip(ref_runs, ev_runs, q_runs) for k in q.spikes)
     counters = {k: v / args.runs for k, v in _sum_counters(ev_runs).items()}
-    print(f"DodgeNet, T = {STEPS} + {len(qgraph.layers)} drain steps, {EVENTS} events per inference, "
+    print(f"DodgeNet, T = {STEPS} + {n_drain} drain steps, {EVENTS} events per inference, "
           f"{args.runs} inferences, one thread")
     print(f"spikes per inference (all layers): {counters['spikes']:.0f}; synaptic ops per "
           f"inference: {counters['synaptic_ops']:.0f}; compartment updates: "

@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from snncompiler.sim.compare import decide  # noqa: E402
 from snncompiler.dodging.dataset import synthesize_set, window_spikes  # noqa: E402
+from snncompiler.dodging.train import drain_steps  # noqa: E402
 from snncompiler.frontends.model_files import load_model  # noqa: E402
 from snncompiler.nn.fixed_point import chip_equivalent  # noqa: E402
 from snncompiler.passes.quantize import quantize  # noqa: E402
@@ -53,7 +54,7 @@ def main() -> None:
     result = quantize(loaded.graph, target)
     float_model = loaded.module.double().eval()
     chip_model = chip_equivalent(loaded.module, result.qgraph, target.chip.registers).eval()
-    n_drain = len(result.qgraph.layers)
+    n_drain = drain_steps(loaded.module)  # the network's latency, its delays included
     print(f"{'set':<22}{'|dN| mean':>10}{'|dN| max':>9}{'float=chip':>11}{'equiv=chip':>11}"
           f"{'ratio':>7}{'chip ok':>8}{'float ok':>9}")
     for name in SETS:

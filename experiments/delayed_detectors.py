@@ -50,7 +50,7 @@ import torch
 from torch import nn
 
 import snncompiler.nn as snn
-from global_readout import TotalsReadout
+from global_readout import TotalsReadout, pathway_sign
 from snncompiler.dodging.dataset import TRAIN_SET, SampleSet, load_set
 from snncompiler.dodging.evaluate import shipped_weights
 from snncompiler.dodging.motion_fit import fit_gains, refit_grid
@@ -124,14 +124,6 @@ def detector_totals(model: nn.Module, pool1: torch.Tensor, weight: torch.Tensor,
             for s in range(0, pool1.shape[1], batch)])
 
 
-def opponent_sign_success(totals: np.ndarray, labels: np.ndarray) -> float:
-    """Share of windows whose rightward channels' total (even channels) beats the leftward
-    ones' on the true side (label 0: from the left, i.e. moving right); a tie is wrong."""
-    margin = totals[:, 0::2].sum(1) - totals[:, 1::2].sum(1)
-    decided = np.where(margin > 0, 0, np.where(margin < 0, 1, -1))
-    return float((decided == np.asarray(labels)).mean())
-
-
 def end_to_end(model: nn.Module, samples: SampleSet, held_out: np.ndarray, window_ms: int,
                lags: list[int], gain: float) -> dict:
     """The whole motion pathway with delayed detectors: ``model``'s first layer replaced by
@@ -189,7 +181,7 @@ def main() -> None:
         totals = detector_totals(model, pool1, *detector_bank(lags, gain))
         readout = TotalsReadout(totals[:half], labels[:half])
         row = {"lags": lags, "spikes_per_window": float(totals.sum(1).mean()),
-               "opponent_sign": opponent_sign_success(totals[half:], labels[half:]),
+               "opponent_sign": pathway_sign("conv1_lif", totals[half:], labels[half:]),
                "totals_readout": readout.accuracy(totals[half:], labels[half:])}
         variants.append(row)
         print(f"lags {text:24s} {row['spikes_per_window']:6.0f} spikes: opponent sign "

@@ -23,6 +23,11 @@ sets; a window counts as decided when the class of the larger probability is its
 ties: this readout has a bias). Compare with ``experiments/pooling_ceiling.py``, whose
 classifier reads the same spikes per position and per time bin: the difference is what
 summing over positions and time costs.
+
+Beside each fitted readout the script prints the **pathway's sign**: the share of windows whose
+rightward channels' total beats the leftward ones' on the true side (a tie is wrong), with the
+channels the motion start assigns (:func:`rightward_channels`), no fitting. It is the rule the
+later layers build, so where it drops is where a layer loses the direction for the pathway.
 """
 
 from __future__ import annotations
@@ -44,11 +49,14 @@ from snncompiler.nn import CubaLIF
 N_VALIDATION = 400
 #: The L2 penalty :math:`\lambda` of the module docstring.
 L2_PENALTY = 1e-3
+#: Channels of the opponent stage (conv2) that fc1's neurons sum, ``n mod`` this many.
+OPPONENT_CHANNELS = 32
 
 
 def layer_totals(model: nn.Module, samples: SampleSet, window_ms: int,
                  batch: int = 50) -> dict[str, np.ndarray]:
-    """Each spiking layer's spikes over the window and the drain (one step per spiking layer),
+    """Each spiking layer's spikes over the window and the drain (the network's latency,
+    :func:`~snncompiler.dodging.train.drain_steps`),
     summed over time and positions: ``{name: [n_samples, channels]}`` (int64), in layer order."""
     names = [name for name, module in model.named_children() if isinstance(module, CubaLIF)]
     parts: dict[str, list[np.ndarray]] = {name: [] for name in names}
@@ -72,6 +80,33 @@ def layer_totals(model: nn.Module, samples: SampleSet, window_ms: int,
         for hook in hooks:
             hook.remove()
     return {name: np.concatenate(parts[name]) for name in names}
+
+
+def rightward_channels(layer: str, channels: int) -> np.ndarray:
+    """Which channels of ``layer`` carry rightward motion in the motion start
+    (``snncompiler/dodging/motion_init.py``): the even detectors of conv1 (and pool2, which
+    keeps its channels), the first half of the opponent stage conv2 (and pool3), the fc1
+    neurons that sum those channels, and output 0. Empty for pool1 (no direction)."""
+    index = np.arange(channels)
+    if layer in ("conv1_lif", "pool2_lif"):
+        return index % 2 == 0
+    if layer in ("conv2_lif", "pool3_lif"):
+        return index < channels // 2
+    if layer == "fc1_lif":
+        return index % OPPONENT_CHANNELS < OPPONENT_CHANNELS // 2
+    if layer == "fc2_lif":
+        return index == 0
+    return np.zeros(channels, bool)
+
+
+def pathway_sign(layer: str, totals: np.ndarray, labels: np.ndarray) -> float | None:
+    """The pathway's sign of the module docstring on ``totals`` ``[n, C]`` (None for pool1)."""
+    rightward = rightward_channels(layer, totals.shape[1])
+    if not rightward.any():
+        return None
+    margin = totals[:, rightward].sum(1) - totals[:, ~rightward].sum(1)
+    decided = np.where(margin > 0, 0, np.where(margin < 0, 1, -1))
+    return float((decided == np.asarray(labels)).mean())
 
 
 class TotalsReadout:
@@ -133,11 +168,17 @@ def main() -> None:
                "spikes_per_window": float(totals.sum(1).mean()),
                "validation": readout.accuracy(totals[validation], train.labels[validation]),
                "test": {name: readout.accuracy(test_totals[name][layer], samples.labels)
-                        for name, samples in test.items()}}
+                        for name, samples in test.items()},
+               "pathway_sign": {"validation": pathway_sign(layer, totals[validation], train.labels[validation]),
+                                **{name: pathway_sign(layer, test_totals[name][layer], samples.labels)
+                                   for name, samples in test.items()}}}
         layers[layer] = row
         print(f"{layer:10s} {row['channels']:4d} channels, {row['spikes_per_window']:7.0f} spikes: "
               f"validation {row['validation']:.4f}  "
               + "  ".join(f"{name} {value:.4f}" for name, value in row["test"].items()), flush=True)
+        if row["pathway_sign"]["validation"] is not None:
+            print(f"{'':10s} pathway sign: " + "  ".join(f"{name} {value:.4f}" for name, value
+                                                         in row["pathway_sign"].items()), flush=True)
     results = {"window_ms": args.window, "weights": shipped_weights(args.window).name,
                "n_train": n_train, "n_validation": N_VALIDATION, "l2": L2_PENALTY,
                "layers": layers}

@@ -53,8 +53,8 @@ def test_each_leftward_detector_is_its_rightward_mirror_with_the_same_lag():
 
 def test_the_opponent_sign_counts_a_tie_as_wrong():
     totals = np.array([[5, 1, 0, 0], [1, 5, 0, 0], [2, 2, 1, 1]])
-    assert delayed_detectors.opponent_sign_success(totals, np.array([0, 1, 0])) == pytest.approx(2 / 3)
-    assert delayed_detectors.opponent_sign_success(totals, np.array([1, 0, 1])) == 0.0
+    assert delayed_detectors.pathway_sign("conv1_lif", totals, np.array([0, 1, 0])) == pytest.approx(2 / 3)
+    assert delayed_detectors.pathway_sign("conv1_lif", totals, np.array([1, 0, 1])) == 0.0
 
 
 def test_the_delayed_layer_takes_the_motion_gains_and_keeps_its_delays():

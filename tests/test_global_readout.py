@@ -12,6 +12,7 @@ import torch
 from conftest import ROOT
 from snncompiler.dodging.dataset import synthesize_set
 from snncompiler.dodging.evaluate import DEFINITION, shipped_weights
+from snncompiler.dodging.motion_init import initialise_motion
 from snncompiler.dodging.train import batch_input, drain_steps, output_counts
 from snncompiler.frontends.model_files import load_model
 
@@ -55,3 +56,18 @@ def test_the_readout_decides_a_linear_rule_and_not_noise():
     noise = gen.integers(0, 2, size=800)                          # labels the totals do not hold
     readout = global_readout.TotalsReadout(totals[:600], noise[:600])
     assert abs(readout.accuracy(totals[600:], noise[600:]) - 0.5) < 0.1
+
+
+def test_the_pathway_sign_reads_the_channels_the_motion_start_wires(run):
+    _, samples, totals = run
+    model = initialise_motion(load_model(DEFINITION).module)
+    rightward = global_readout.rightward_channels
+    conv2_from_rightward = model.conv2.weight.detach()[:, 0::2].sum(dim=(1, 2, 3)) > 0
+    assert np.array_equal(rightward("conv2_lif", 32), conv2_from_rightward.numpy())
+    assert np.array_equal(rightward("fc1_lif", 512), (model.fc2.weight.detach()[0] > 0).numpy())
+    inhibited_from_the_right = model.conv1.weight.detach()[:, :, :, 2].sum(dim=(1, 2)) < 0
+    assert np.array_equal(rightward("conv1_lif", 16), inhibited_from_the_right.numpy())
+    assert global_readout.pathway_sign("pool1_lif", totals["pool1_lif"], samples.labels) is None
+    counts = totals["fc2_lif"]
+    decided = np.where(counts[:, 0] > counts[:, 1], 0, np.where(counts[:, 0] < counts[:, 1], 1, -1))
+    assert global_readout.pathway_sign("fc2_lif", counts, samples.labels) == float(np.mean(decided == samples.labels))
