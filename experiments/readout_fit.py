@@ -2,7 +2,7 @@ r"""DodgeNet's readout set from a logistic regression on the first linear layer'
 
     python experiments/readout_fit.py TRAIN --window 100 [--weights START.pt] [--n-fit 1200]
         [--held-out 1600 2400] [--l2 1e-4 1e-3 1e-2] [--betas 0.1 0.2 0.42 0.8 1.6]
-        [--mirror] [--cache DIR] [--save OUT.pt] [-o OUT.json]
+        [--mirror [--nonnegative]] [--cache DIR] [--save OUT.pt] [-o OUT.json]
 
 The motion pathway (``snncompiler/dodging/motion_init.py``) reads its decision from fc1's 512
 neurons with one weight per side, :math:`\pm g_4`. Gradient training of that last layer alone
@@ -26,7 +26,10 @@ mirror-symmetric). With ``--mirror`` the fit has the task's left-right symmetry 
 fc1's neuron ``n`` sums opponent channel ``n mod 32`` (``motion_init``, step 3), whose mirror
 is the channel 16 away, so neuron ``n`` and its mirror :math:`m(n) = n \pm 16` get opposite
 weights, :math:`u_{m(n)} = -u_n`, fitted on the differences :math:`N_n - N_{m(n)}` of the
-rightward neurons (half as many weights). Each :math:`(\lambda, \beta)` of the grid is scored by the LIF readout's
+rightward neurons (half as many weights). ``--nonnegative`` (with ``--mirror``) also keeps
+every rightward neuron's weight :math:`\ge 0` (:math:`w = \operatorname{softplus}(\theta)`):
+each neuron votes for its own direction only, as in the hand-set readout, and the fit can
+only grade the votes, not set one rung of the ladder against another. Each :math:`(\lambda, \beta)` of the grid is scored by the LIF readout's
 decisions on the fitting windows (a tie is wrong), the best is kept, and both the start's
 readout and the fitted one decide the ``--held-out`` windows, which nothing here fitted or
 chose on. The layers before the readout are the start's and stay frozen; their spikes are
@@ -59,26 +62,32 @@ BETAS = (0.1, 0.2, 0.42, 0.8, 1.6)
 OPPONENT_CHANNELS = 32
 
 
-def direction_weights(totals: np.ndarray, labels: np.ndarray, l2: float) -> torch.Tensor:
+def direction_weights(totals: np.ndarray, labels: np.ndarray, l2: float,
+                      nonnegative: bool = False) -> torch.Tensor:
     """:math:`u` of the module docstring ``[C]`` (float32, largest magnitude 1) from spike
-    totals ``[n, C]`` and labels ``[n]`` (0: from the left)."""
+    totals ``[n, C]`` and labels ``[n]`` (0: from the left); every entry ``>= 0`` with
+    ``nonnegative``."""
     x = torch.as_tensor(totals, dtype=torch.float64)
     spread = x.std(0) + 1.0
     x = x / spread
     target = torch.as_tensor(np.asarray(labels) == 0, dtype=torch.float64)
-    w = torch.zeros(x.shape[1], dtype=torch.float64, requires_grad=True)
+    theta = torch.zeros(x.shape[1], dtype=torch.float64, requires_grad=True)
     b = torch.zeros((), dtype=torch.float64, requires_grad=True)
-    optimiser = torch.optim.LBFGS([w, b], max_iter=500, line_search_fn="strong_wolfe")
+    optimiser = torch.optim.LBFGS([theta, b], max_iter=500, line_search_fn="strong_wolfe")
+
+    def weights() -> torch.Tensor:
+        return nn.functional.softplus(theta) if nonnegative else theta
 
     def closure() -> torch.Tensor:
         optimiser.zero_grad()
+        w = weights()
         loss = (nn.functional.binary_cross_entropy_with_logits(x @ w + b, target)
                 + l2 * w.pow(2).sum())
         loss.backward()
         return loss
 
     optimiser.step(closure)
-    u = (w / spread).detach().float()
+    u = (weights() / spread).detach().float()
     return u / u.abs().max().clamp_min(1e-12)
 
 
@@ -91,11 +100,12 @@ def mirror_pairs(n_features: int, channels: int = OPPONENT_CHANNELS) -> tuple[np
     return rightward, rightward + channels // 2
 
 
-def mirrored_direction(totals: np.ndarray, labels: np.ndarray, l2: float) -> torch.Tensor:
+def mirrored_direction(totals: np.ndarray, labels: np.ndarray, l2: float,
+                       nonnegative: bool = False) -> torch.Tensor:
     """:math:`u` with :math:`u_{m(n)} = -u_n` (module docstring, ``--mirror``), fitted by
     :func:`direction_weights` on the rightward neurons' differences from their mirrors."""
     rightward, mirror = mirror_pairs(totals.shape[1])
-    half = direction_weights(totals[:, rightward] - totals[:, mirror], labels, l2)
+    half = direction_weights(totals[:, rightward] - totals[:, mirror], labels, l2, nonnegative)
     u = torch.zeros(totals.shape[1])
     u[rightward], u[mirror] = half, -half
     return u
@@ -138,6 +148,8 @@ def main() -> None:
     parser.add_argument("--betas", type=float, nargs="+", default=list(BETAS))
     parser.add_argument("--mirror", action="store_true",
                         help="opposite weights for each fc1 neuron and its mirror (the task's symmetry)")
+    parser.add_argument("--nonnegative", action="store_true",
+                        help="with --mirror: every neuron votes for its own direction (weights >= 0)")
     parser.add_argument("--cache", type=Path, help="folder for the frozen layers' spikes (.npy)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--save", type=Path, metavar="OUT.pt",
@@ -155,7 +167,13 @@ def main() -> None:
     held = cached_prefix(prefix, every, held_idx, args.window, n_drain, args.cache)
     fit_labels, held_labels = every.labels[fit_idx], every.labels[held_idx]
     totals = fit.sum(0).numpy().astype(np.int64)
-    direction = mirrored_direction if args.mirror else direction_weights
+    if args.nonnegative and not args.mirror:
+        parser.error("--nonnegative needs --mirror (which neurons vote for which side)")
+
+    def direction(totals: np.ndarray, labels: np.ndarray, l2: float) -> torch.Tensor:
+        if args.mirror:
+            return mirrored_direction(totals, labels, l2, args.nonnegative)
+        return direction_weights(totals, labels, l2)
     grid = []
     for l2 in args.l2:
         u = direction(totals, fit_labels, l2)
@@ -165,7 +183,8 @@ def main() -> None:
             print(f"l2 {l2:g} beta {beta:g}: fitting windows {score:.4f}", flush=True)
     best = max(grid, key=lambda row: row["fit"])
     fitted = opponent_readout(readout, direction(totals, fit_labels, best["l2"]), best["beta"])
-    results = {"window_ms": args.window, "start": str(start), "mirror": args.mirror, "n_fit": int(args.n_fit),
+    results = {"window_ms": args.window, "start": str(start), "mirror": args.mirror,
+               "nonnegative": args.nonnegative, "n_fit": int(args.n_fit),
                "held_out": list(args.held_out), "grid": grid, "chosen": best,
                "start_readout": {"fit": accuracy(readout_counts(readout, fit), fit_labels),
                                  "held_out": accuracy(readout_counts(readout, held), held_labels)},

@@ -61,3 +61,16 @@ def test_the_mirrored_fit_gives_each_neuron_the_opposite_of_its_mirror():
     u = readout_fit.mirrored_direction(totals, labels, l2=1e-3)
     assert torch.equal(u[mirror], -u[rightward]) and float(u.abs().max()) == 1.0
     assert (u[rightward[:4]] > 0).all()
+
+
+def test_the_nonnegative_fit_lets_each_neuron_vote_only_for_its_own_side():
+    rightward, mirror = readout_fit.mirror_pairs(64)
+    gen = np.random.default_rng(2)
+    totals = gen.poisson(20, size=(400, 64))
+    difference = totals[:, rightward] - totals[:, mirror]
+    labels = (difference[:, 0] - difference[:, 1] < 0).astype(np.int64)   # pair 1 counts against
+    free = readout_fit.mirrored_direction(totals, labels, l2=1e-3)
+    assert free[rightward[1]] < 0                                           # the free fit uses it
+    voting = readout_fit.mirrored_direction(totals, labels, l2=1e-3, nonnegative=True)
+    assert (voting[rightward] >= 0).all() and torch.equal(voting[mirror], -voting[rightward])
+    assert voting[rightward[0]] == 1.0 and voting[rightward[1]] < 1e-3
