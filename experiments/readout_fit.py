@@ -34,7 +34,8 @@ decisions on the fitting windows (a tie is wrong), the best is kept, and both th
 readout and the fitted one decide the ``--held-out`` windows, which nothing here fitted or
 chose on. The layers before the readout are the start's and stay frozen; their spikes are
 computed once (:func:`snncompiler.dodging.readout_train.prefix_spikes`), and ``--cache DIR``
-keeps them as ``.npy`` files for a rerun.
+keeps them as ``.npy`` files for a rerun. Run it from ``experiments/`` (it reads fc1's layout
+from ``global_readout.py`` beside it).
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from global_readout import OPPONENT_CHANNELS, rightward_channels
 from snncompiler.dodging.dataset import TRAIN_SET, load_set
 from snncompiler.dodging.evaluate import shipped_weights
 from snncompiler.dodging.readout_train import prefix_spikes, readout_counts, split_readout
@@ -58,8 +60,6 @@ from snncompiler.frontends.checkpoint import save_checkpoint
 
 L2_PENALTIES = (1e-4, 1e-3, 1e-2)
 BETAS = (0.1, 0.2, 0.42, 0.8, 1.6)
-#: Opponent channels of the motion start's second convolution, which fc1's neurons sum.
-OPPONENT_CHANNELS = 32
 
 
 def direction_weights(totals: np.ndarray, labels: np.ndarray, l2: float,
@@ -91,13 +91,12 @@ def direction_weights(totals: np.ndarray, labels: np.ndarray, l2: float,
     return u / u.abs().max().clamp_min(1e-12)
 
 
-def mirror_pairs(n_features: int, channels: int = OPPONENT_CHANNELS) -> tuple[np.ndarray, np.ndarray]:
-    """``(rightward, mirror)`` neuron indices of fc1: neuron ``n`` sums opponent channel
-    ``n mod channels``; the rightward ones are the first half of the channels, each one's
-    mirror reads the channel ``channels / 2`` further on."""
-    neuron = np.arange(n_features)
-    rightward = neuron[neuron % channels < channels // 2]
-    return rightward, rightward + channels // 2
+def mirror_pairs(n_features: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(rightward, mirror)`` neuron indices of fc1: the rightward ones are
+    :func:`global_readout.rightward_channels`'s, each one's mirror reads the opponent channel
+    half the channels further on."""
+    rightward = np.flatnonzero(rightward_channels("fc1_lif", n_features))
+    return rightward, rightward + OPPONENT_CHANNELS // 2
 
 
 def mirrored_direction(totals: np.ndarray, labels: np.ndarray, l2: float,
@@ -156,6 +155,8 @@ def main() -> None:
                         help="write the start with the fitted readout as a self-describing checkpoint")
     parser.add_argument("-o", "--output", type=Path)
     args = parser.parse_args()
+    if args.nonnegative and not args.mirror:
+        parser.error("--nonnegative needs --mirror (which neurons vote for which side)")
     torch.set_num_threads(args.threads)
     start = args.weights or shipped_weights(args.window)
     model = load_model("ours", start)
@@ -167,22 +168,16 @@ def main() -> None:
     held = cached_prefix(prefix, every, held_idx, args.window, n_drain, args.cache)
     fit_labels, held_labels = every.labels[fit_idx], every.labels[held_idx]
     totals = fit.sum(0).numpy().astype(np.int64)
-    if args.nonnegative and not args.mirror:
-        parser.error("--nonnegative needs --mirror (which neurons vote for which side)")
-
-    def direction(totals: np.ndarray, labels: np.ndarray, l2: float) -> torch.Tensor:
-        if args.mirror:
-            return mirrored_direction(totals, labels, l2, args.nonnegative)
-        return direction_weights(totals, labels, l2)
+    directions = {l2: (mirrored_direction(totals, fit_labels, l2, args.nonnegative) if args.mirror
+                       else direction_weights(totals, fit_labels, l2)) for l2 in args.l2}
     grid = []
-    for l2 in args.l2:
-        u = direction(totals, fit_labels, l2)
+    for l2, u in directions.items():
         for beta in args.betas:
             score = accuracy(readout_counts(opponent_readout(readout, u, beta), fit), fit_labels)
             grid.append({"l2": l2, "beta": beta, "fit": score})
             print(f"l2 {l2:g} beta {beta:g}: fitting windows {score:.4f}", flush=True)
     best = max(grid, key=lambda row: row["fit"])
-    fitted = opponent_readout(readout, direction(totals, fit_labels, best["l2"]), best["beta"])
+    fitted = opponent_readout(readout, directions[best["l2"]], best["beta"])
     results = {"window_ms": args.window, "start": str(start), "mirror": args.mirror,
                "nonnegative": args.nonnegative, "n_fit": int(args.n_fit),
                "held_out": list(args.held_out), "grid": grid, "chosen": best,

@@ -5,6 +5,7 @@ layers' spikes are cached exactly."""
 from __future__ import annotations
 
 import importlib.util
+import sys
 
 import numpy as np
 import torch
@@ -17,6 +18,7 @@ from snncompiler.dodging.readout_train import readout_counts, split_readout
 from snncompiler.dodging.schemes import load_model
 from snncompiler.dodging.train import drain_steps, output_counts
 
+sys.path.insert(0, str(ROOT / "experiments"))  # the script imports global_readout beside it
 spec = importlib.util.spec_from_file_location("readout_fit", ROOT / "experiments" / "readout_fit.py")
 readout_fit = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(readout_fit)
